@@ -4,6 +4,8 @@ One call of ``advance_*`` runs ``nsteps`` steps without returning to Python, so 
 the kernels' alone. Each step calls a handful of per-step kernels that loop over all bodies, pairs or
 links; inside those loops only scalar functions are called (contact_force_xy, link_force): passing
 arrays into a function per item makes Numba reference-count them, which costs more than the physics.
+Contacts go through structure-of-arrays blocks: the listed pairs whose bounding boxes overlap are
+gathered into columns, and the branch-free overlap-and-force kernel runs over them on SIMD lanes.
 
 Two builds: ``advance_serial`` adds every pair's and link's force straight into the per-body array
 (one thread, in the canonical pair order); ``advance_parallel`` computes per-pair and per-link rows
@@ -27,6 +29,9 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     cell_start, cell_next, cell_tmp   neighbour scratch
     wv [N, 3, 2]          world vertices scratch
     box [N, 6]            cos φ, sin φ and bounding box of every body, scratch
+    cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks: S slots of C = SOA_CHUNK columns, rows
+                          W = SOA_STRIDE apart; indices, inputs
+                          and results of the box-overlapping pairs (forces.contacts.contact_forces_soa)
     pair_out [K, 7]       per pair: fbx, fby, ta, tb, Q, depth ratio, fallback
     link_out [L, 5]       per link: fax, fay, ta, tb, energy
     force [N, 3]          total force (dyn) and torque (dyn·cm) per body at the last evaluation
@@ -40,7 +45,7 @@ import numpy as np
 from numba import njit, prange
 
 from .forces.beams import link_force_cs
-from .forces.contacts import contact_force_xy
+from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
 from .integrate import correct, correct_parallel, predict, predict_parallel
 from .neighbors import build_body_index, build_pairs
 
@@ -177,55 +182,87 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force):
 
 
 @njit(cache=True)
-def pairs_scatter(pairs, npairs, gear, wv, box, size, Y, pair_out, force):
-    """Contact forces of the listed pairs added into force [N, 3]; pair_out[k, 4:7] = Q, depth
-    ratio, fallback (pair_out[k, 0:4] are not written on this path)."""
-    for k in range(npairs):
+def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
+    """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding boxes overlap: their
+    indices into cand[0:m] and their vertices, centroids and sizes into columns 0..m−1 of X (rows
+    as in forces.contacts.contact_forces_soa). Returns m. Keeps the pair order."""
+    C = SOA_STRIDE
+    m = 0
+    for k in range(lo, hi):
         a = pairs[k, 0]
         b = pairs[k, 1]
-        # bounding boxes are tighter than the list's circles for triangles: most listed pairs stop here
+        # bounding boxes are tighter than the list's circles for triangles: half the listed pairs
+        # stop here (a branch-free compaction measured slower: it loads every pair twice)
         if (box[a, 2] > box[b, 3] or box[b, 2] > box[a, 3] or box[a, 4] > box[b, 5]
                 or box[b, 4] > box[a, 5]):
-            pair_out[k, 4] = 0.0
             continue
-        fbx, fby, ta, tb, q, depth, fb = contact_force_xy(
-            wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
-            wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1],
-            gear[0, a, 0], gear[0, a, 1], gear[0, b, 0], gear[0, b, 1], Y, min(size[a], size[b]))
-        force[a, 0] -= fbx
-        force[a, 1] -= fby
-        force[a, 2] += ta
-        force[b, 0] += fbx
-        force[b, 1] += fby
-        force[b, 2] += tb
-        pair_out[k, 4] = q
-        pair_out[k, 5] = depth
-        pair_out[k, 6] = fb
+        cand[m] = k
+        X[m] = wv[a, 0, 0]
+        X[C + m] = wv[a, 0, 1]
+        X[2 * C + m] = wv[a, 1, 0]
+        X[3 * C + m] = wv[a, 1, 1]
+        X[4 * C + m] = wv[a, 2, 0]
+        X[5 * C + m] = wv[a, 2, 1]
+        X[6 * C + m] = wv[b, 0, 0]
+        X[7 * C + m] = wv[b, 0, 1]
+        X[8 * C + m] = wv[b, 1, 0]
+        X[9 * C + m] = wv[b, 1, 1]
+        X[10 * C + m] = wv[b, 2, 0]
+        X[11 * C + m] = wv[b, 2, 1]
+        X[12 * C + m] = gear[0, a, 0]
+        X[13 * C + m] = gear[0, a, 1]
+        X[14 * C + m] = gear[0, b, 0]
+        X[15 * C + m] = gear[0, b, 1]
+        X[16 * C + m] = min(size[a], size[b])
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def pairs_scatter(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
+    """Contact forces of the listed pairs added into force [N, 3], in pair order. Works through
+    chunks of SOA_CHUNK listed pairs: gather the box-overlapping ones into the scratch block
+    (cand [S, C], X [S, 17·W], R [S, 7·W], C = SOA_CHUNK, W = SOA_STRIDE; slot 0 is used),
+    compute them on SIMD lanes, add."""
+    C = SOA_STRIDE
+    for lo in range(0, npairs, SOA_CHUNK):
+        hi = min(lo + SOA_CHUNK, npairs)
+        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand[0], X[0])
+        contact_forces_soa(m, X[0], Y, R[0])
+        for i in range(m):
+            k = cand[0, i]
+            a = pairs[k, 0]
+            b = pairs[k, 1]
+            fbx = R[0, i]
+            fby = R[0, C + i]
+            force[a, 0] -= fbx
+            force[a, 1] -= fby
+            force[a, 2] += R[0, 2 * C + i]
+            force[b, 0] += fbx
+            force[b, 1] += fby
+            force[b, 2] += R[0, 3 * C + i]
 
 
 @njit(cache=True, parallel=True)
-def pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, pair_out):
-    """Per pair k: pair_out[k] = (fbx, fby, ta, tb, Q, depth ratio, fallback), over Numba's threads."""
-    for k in prange(npairs):
-        a = pairs[k, 0]
-        b = pairs[k, 1]
-        # bounding boxes are tighter than the list's circles for triangles: most listed pairs stop here
-        if (box[a, 2] > box[b, 3] or box[b, 2] > box[a, 3] or box[a, 4] > box[b, 5]
-                or box[b, 4] > box[a, 5]):
-            for c in range(7):
-                pair_out[k, c] = 0.0
-            continue
-        fbx, fby, ta, tb, q, depth, fb = contact_force_xy(
-            wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
-            wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1],
-            gear[0, a, 0], gear[0, a, 1], gear[0, b, 0], gear[0, b, 1], Y, min(size[a], size[b]))
-        pair_out[k, 0] = fbx
-        pair_out[k, 1] = fby
-        pair_out[k, 2] = ta
-        pair_out[k, 3] = tb
-        pair_out[k, 4] = q
-        pair_out[k, 5] = depth
-        pair_out[k, 6] = fb
+def pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, cand, X, R, pair_out):
+    """Per pair k: pair_out[k] = (fbx, fby, ta, tb, Q, depth ratio, fallback), over Numba's threads.
+    Scratch slot t (of cand [S, C], X [S, 17·W], R [S, 7·W]) takes chunks t, t + S, …; each chunk
+    of listed pairs is computed as in pairs_scatter and owns its rows of pair_out."""
+    nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
+    nslots = X.shape[0]
+    for t in prange(nslots):
+        for c in range(t, nchunks, nslots):
+            lo = c * SOA_CHUNK
+            hi = min(lo + SOA_CHUNK, npairs)
+            m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand[t], X[t])
+            contact_forces_soa(m, X[t], Y, R[t])
+            for k in range(lo, hi):
+                for col in range(OUT_ROWS):
+                    pair_out[k, col] = 0.0
+            for i in range(m):
+                k = cand[t, i]
+                for col in range(OUT_ROWS):
+                    pair_out[k, col] = R[t, col * SOA_STRIDE + i]
 
 
 @njit(cache=True)
@@ -346,7 +383,7 @@ def maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref,
 def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
                    driven, drive_ref, link_ij, link_par, link_start, link_entries,
                    pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                   wv, box, pair_out, link_out, force, prm, clock, coef):
+                   wv, box, cand, pX, pR, pair_out, link_out, force, prm, clock, coef):
     """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
@@ -361,7 +398,7 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
         if st != STATUS_OK:
             return st
         frames(gear, verts, wv, box, mass, prm, force)
-        pairs_scatter(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], pair_out, force)
+        pairs_scatter(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, force)
         links_scatter(link_ij, link_par, gear, box, inv_dt, link_out, force)
         correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return STATUS_OK
@@ -371,7 +408,7 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
 def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
                      driven, drive_ref, link_ij, link_par, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                     wv, box, pair_out, link_out, force, prm, clock, coef):
+                     wv, box, cand, pX, pR, pair_out, link_out, force, prm, clock, coef):
     """Same as advance_serial with the body, pair and link loops spread over Numba's threads."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
@@ -386,7 +423,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
         if st != STATUS_OK:
             return st
         frames_parallel(gear, verts, wv, box, mass, prm, force)
-        pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], pair_out)
+        pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
         links_rows_parallel(link_ij, link_par, gear, box, inv_dt, link_out)
         gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
         correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
@@ -396,7 +433,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
 @njit(cache=True)
 def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_par, link_start,
                     link_entries, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
-                    cell_next, cell_tmp, wv, box, pair_out, link_out, force, prm, force_build):
+                    cell_next, cell_tmp, wv, box, cand, pX, pR, pair_out, link_out, force, prm, force_build):
     """Forces and torques on every body at the current state; fills ``force`` [N, 3], ``pair_out``
     [K, 7] (all columns) and ``link_out``. The pair list is rebuilt if ``force_build`` or if a body
     moved more than skin/2 since this list's last build."""
@@ -406,7 +443,7 @@ def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_p
         return st
     inv_dt = 1.0 / prm[P_DT]
     frames(gear, verts, wv, box, mass, prm, force)
-    pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], pair_out)
+    pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
     links_rows_parallel(link_ij, link_par, gear, box, inv_dt, link_out)
     gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
     return STATUS_OK

@@ -18,6 +18,7 @@ import numpy as np
 from . import engine as E
 from .config import Config, load_config
 from .errors import InputError
+from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
 from .integrate import corrector_coefficients
 from .observables import measure
 from .scenario import build
@@ -40,6 +41,11 @@ class _NeighbourBuffers:
         self.cell_next = np.zeros(n, dtype=np.int64)
         self.cell_tmp = np.zeros(n, dtype=np.int64)
         self.pair_out = np.zeros((cap, 7))
+        # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*)
+        slots = numba.config.NUMBA_NUM_THREADS
+        self.cand = np.zeros((slots, SOA_CHUNK), dtype=np.int64)
+        self.pX = np.zeros((slots, X_ROWS * SOA_STRIDE))
+        self.pR = np.zeros((slots, OUT_ROWS * SOA_STRIDE))
 
 
 class Simulation:
@@ -212,7 +218,8 @@ class Simulation:
                                        self.species, self.link_ij, self.link_par, self.link_start,
                                        self.link_entries, b.pairs, b.body_start, b.body_entries, b.nl_ref,
                                        b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv, self.box,
-                                       b.pair_out, self.link_out, self.force_buf, self.prm, force_build)
+                                       b.cand, b.pX, b.pR, b.pair_out, self.link_out, self.force_buf,
+                                       self.prm, force_build)
         finally:
             self.force_buf, self.link_out, self.wv, self.box = run_buffers
         if st != E.STATUS_OK:
@@ -238,7 +245,8 @@ class Simulation:
                     self.size, self.grain, self.species, self.driven, self.drive_ref, self.link_ij,
                     self.link_par, self.link_start, self.link_entries, b.pairs, b.body_start,
                     b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv,
-                    self.box, b.pair_out, self.link_out, self.force_buf, self.prm, self.clock, self.coef)
+                    self.box, b.cand, b.pX, b.pR, b.pair_out, self.link_out, self.force_buf, self.prm,
+                    self.clock, self.coef)
         if st != E.STATUS_OK:
             raise FloatingPointError(f"pair list overflow ({b.nl_int[3]} pairs for capacity "
                                      f"{len(b.pairs)}): overlaps have blown up")

@@ -16,7 +16,18 @@ from numba import njit
 from ..geometry import tri_overlap_xy
 
 
-@njit(cache=True, inline="always")
+# Structure-of-arrays pair blocks (contact_forces_soa): up to SOA_CHUNK columns, rows of X and out
+# stored one after the other in a flat array, SOA_STRIDE apart. Rows at a constant distance (not a
+# runtime stride) let LLVM prove that the block's loads and stores do not overlap, so it
+# vectorises the loop; the padding keeps the rows off the same L1 cache sets (at 512 × 8 bytes
+# apart all 17 rows would map to one set, and filling the block would cost ten times more).
+SOA_CHUNK = 512
+SOA_STRIDE = SOA_CHUNK + 8
+X_ROWS = 17
+OUT_ROWS = 7
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def contact_force_xy(a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y,
                      xa, ya, xb, yb, Y, size):
     """Force of triangle a on triangle b, from world vertices (cm, CCW) and centroids (xa, ya),
@@ -25,36 +36,58 @@ def contact_force_xy(a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y,
 
     Returns (fbx, fby, ta, tb, Q, depth_ratio, fallback): force on b (dyn; on a it is the negative),
     torques on a and b about their centroids (dyn·cm), overlap area (cm²), overlap depth Q/|chord|
-    over ``size``, and 1 when the containment fallback was used.
+    over ``size``, and 1.0 when the containment fallback was used (all 0 without overlap).
+    Branch-free like tri_overlap_xy: chord or centroid line is selected, then normalised.
     """
     q, cx, cy, chx, chy, ncross = tri_overlap_xy(a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y)
-    if q <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0
-    ch = math.sqrt(chx * chx + chy * chy)
-    fallback = 0
-    if ch > 1e-9 * size:
-        # outward normal of b's boundary inside a is (chy, −chx)/|ch|; the force on b opposes it
-        nx = -chy / ch
-        ny = chx / ch
-        depth = q / ch / size
-    else:
-        fallback = 1
-        dx = xb - xa
-        dy = yb - ya
-        d = math.sqrt(dx * dx + dy * dy)
-        if d > 0.0:
-            nx = dx / d
-            ny = dy / d
-        else:
-            nx = 1.0
-            ny = 0.0
-        depth = math.sqrt(q) / size
+    hit = q > 0.0
+    chord = chx * chx + chy * chy > (1e-9 * size) * (1e-9 * size)
+    # the force on b opposes the outward normal (chy, −chx)/|ch| of b's boundary inside a; in
+    # containment (no chord) it falls back to the centroid line, a fixed axis if concentric
+    vx = -chy if chord else xb - xa
+    vy = chx if chord else yb - ya
+    v2 = vx * vx + vy * vy
+    some = v2 > 0.0
+    inv = 1.0 / math.sqrt(v2 if some else 1.0)
+    nx = vx * inv if some else 1.0
+    ny = vy * inv if some else 0.0
+    # (the root's argument is written non-negative so that it compiles to the SIMD instruction)
+    depth = (q * inv if chord else math.sqrt(q if hit else 0.0)) / size
     f = Y * q
     fbx = f * nx
     fby = f * ny
     tb = (cx - xb) * fby - (cy - yb) * fbx
     ta = -((cx - xa) * fby - (cy - ya) * fbx)
-    return fbx, fby, ta, tb, q, depth, fallback
+    fallback = 0.0 if chord else 1.0
+    # selects, not an early return: keeps the pair loop branch-free
+    return (fbx if hit else 0.0, fby if hit else 0.0, ta if hit else 0.0, tb if hit else 0.0, q,
+            depth if hit else 0.0, fallback if hit else 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def contact_forces_soa(m, X, Y, out):
+    """contact_force_xy for the pairs in columns 0..m−1 (m ≤ SOA_CHUNK) of a structure-of-arrays
+    block; the loop has no branch, so it runs on SIMD lanes. (Its indices start at 0 so that Numba
+    knows they are not negative: a possible wrap-around would make the addresses non-consecutive.)
+
+    X [17·SOA_STRIDE], row r at X[r·SOA_STRIDE:]: rows 0–5 a's vertices (x0, y0, x1, y1, x2, y2), rows
+    6–11 b's, rows 12–15 the centroids (xa, ya, xb, yb), cm; row 16 the smaller grain size, cm.
+    Y in g/(cm·s²). out [7·SOA_STRIDE]: rows fbx, fby (dyn, on b), ta, tb (dyn·cm), Q (cm²),
+    depth ratio, fallback.
+    """
+    C = SOA_STRIDE
+    for i in range(m):
+        fbx, fby, ta, tb, q, depth, fb = contact_force_xy(
+            X[i], X[C + i], X[2 * C + i], X[3 * C + i], X[4 * C + i], X[5 * C + i],
+            X[6 * C + i], X[7 * C + i], X[8 * C + i], X[9 * C + i], X[10 * C + i], X[11 * C + i],
+            X[12 * C + i], X[13 * C + i], X[14 * C + i], X[15 * C + i], Y, X[16 * C + i])
+        out[i] = fbx
+        out[C + i] = fby
+        out[2 * C + i] = ta
+        out[3 * C + i] = tb
+        out[4 * C + i] = q
+        out[5 * C + i] = depth
+        out[6 * C + i] = fb
 
 
 @njit(cache=True)

@@ -1,0 +1,135 @@
+#!/usr/bin/env python3
+"""Where a squares step spends its time: each per-step kernel of advance_serial timed alone.
+
+The bench's drum (250 grains, Ω = 0.5 1/s, δt = 2e-5 s) is settled and spun up, then every kernel
+is called ``--reps`` times inside one compiled loop on the frozen state (so Python's call overhead
+is not counted), and the whole step is timed the same way. Prints µs per call and the pair
+statistics (listed, passing the box test, overlapping).
+
+    python scripts/profile_step.py [--reps 2000] [--warm 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+from drumsim import engine as E  # noqa: E402
+from drumsim.integrate import correct, predict  # noqa: E402
+from drumsim.simulation import Simulation  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@njit
+def _rep_predict(reps, gear):
+    for _ in range(reps):
+        predict(gear)
+
+
+@njit
+def _rep_correct(reps, gear, force, inv_mass, inv_inertia, half_dt2, coef):
+    for _ in range(reps):
+        correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+
+
+@njit
+def _rep_frames(reps, gear, verts, wv, box, mass, prm, force):
+    for _ in range(reps):
+        E.frames(gear, verts, wv, box, mass, prm, force)
+
+
+@njit
+def _rep_pairs(reps, pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, force):
+    for _ in range(reps):
+        E.pairs_scatter(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, force)
+
+
+@njit
+def _rep_links(reps, link_ij, link_par, gear, box, inv_dt, link_out, force):
+    for _ in range(reps):
+        E.links_scatter(link_ij, link_par, gear, box, inv_dt, link_out, force)
+
+
+@njit
+def _rep_rebuild(reps, gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                 cell_start, cell_next, cell_tmp):
+    for _ in range(reps):
+        E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                        cell_start, cell_next, cell_tmp, True, False)
+
+
+@njit
+def _box_pass(pairs, npairs, box):
+    m = 0
+    for k in range(npairs):
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        if not (box[a, 2] > box[b, 3] or box[b, 2] > box[a, 3] or box[a, 4] > box[b, 5]
+                or box[b, 4] > box[a, 5]):
+            m += 1
+    return m
+
+
+def timed(fn, *args, reps):
+    fn(1, *args)
+    t0 = time.perf_counter()
+    fn(reps, *args)
+    return (time.perf_counter() - t0) / reps * 1e6
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=2000)
+    ap.add_argument("--warm", type=float, default=0.5, help="simulated seconds before timing")
+    args = ap.parse_args()
+    over = {"grains.n_grains": 250, "schedule.omega_min": 0.5, "schedule.omega_max": 0.5,
+            "schedule.branches": "up", "schedule.settle_time": 0.3, "schedule.relax_time": 0.2,
+            "schedule.stage_time": 100.0, "time.dt": 2e-5}
+    sim = Simulation.from_config(ROOT / "configs" / "paper.toml", overrides=over, threads=1)
+    sim.run(int(round(args.warm / 2e-5)))
+    b = sim.nb
+    reps = args.reps
+    sim.advance(10)
+    t0 = time.perf_counter()
+    sim.advance(reps)
+    t_step = (time.perf_counter() - t0) / reps * 1e6
+    g = sim.gear.copy()
+    rows = [
+        ("predict", timed(_rep_predict, g, reps=reps)),
+        ("correct", timed(_rep_correct, sim.gear.copy(), sim.force_buf, sim.inv_mass, sim.inv_inertia,
+                          0.5 * sim.dt ** 2, sim.coef, reps=reps)),
+        ("frames", timed(_rep_frames, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm,
+                         sim.force_buf.copy(), reps=reps)),
+        ("pairs", timed(_rep_pairs, b.pairs, b.nl_int[0], sim.gear, sim.wv, sim.box, sim.size,
+                        sim.prm[E.P_Y], b.cand, b.pX, b.pR, sim.force_buf.copy(), reps=reps)),
+        ("links", timed(_rep_links, sim.link_ij, sim.link_par, sim.gear, sim.box, 1.0 / sim.dt,
+                        sim.link_out.copy(), sim.force_buf.copy(), reps=reps)),
+    ]
+    nb = b
+    nl_int = nb.nl_int.copy()
+    t_build = timed(_rep_rebuild, sim.gear, sim.rb, sim.grain, sim.prm, nb.pairs.copy(),
+                    nb.body_start.copy(), nb.body_entries.copy(), nb.nl_ref.copy(), nl_int,
+                    sim.cell_start.copy(), nb.cell_next.copy(), nb.cell_tmp.copy(), reps=max(reps // 10, 1))
+    rows.append(("one rebuild", t_build))
+    npairs = int(b.nl_int[0])
+    npass = _box_pass(b.pairs, npairs, sim.box)
+    sim._evaluate(force_build=False)
+    nover = int((sim.nb_api.pair_out[:int(sim.nb_api.nl_int[0]), 4] > 0).sum())
+    rebuilds = int(b.nl_int[2])
+    print(f"bodies {sim.n}, links {len(sim.link_ij)}, listed pairs {npairs}, box-pass {npass}, "
+          f"overlapping {nover}, rebuilds so far {rebuilds} in {sim.step} steps")
+    print(f"{'whole step':>14s} {t_step:8.1f} µs  ({1e6 / t_step:,.0f} steps/s)")
+    for name, t in rows:
+        print(f"{name:>14s} {t:8.1f} µs")
+
+
+if __name__ == "__main__":
+    main()
