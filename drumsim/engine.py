@@ -24,11 +24,13 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     size [N]              grain size (cm) setting tolerances and overlap ratios
     grain, species [N]    int64
     driven [D]            indices of driven wall bodies; drive_ref [D, 3] their (x, y, φ) at phase 0
-    link_ij [L, 2], link_par [L, 9], link_start [N+1], link_entries [2L]   (forces/beams.py)
+    link_ij [L, 2], link_start [N+1], link_entries [2L]; link_blk [B, 9·W] static parameter blocks
+                          of link_par, lX [S, 14·W], lR [S, 5·W] link scratch   (forces/beams.py)
     pairs [K, 2], body_start [N+1], body_entries [2K], nl_ref [N, 2]; nl_int [4]: npairs, ncell, rebuilds, overflow
     cell_start, cell_next, cell_tmp   neighbour scratch
     wv [N, 3, 2]          world vertices scratch
     box [N, 6]            cos φ, sin φ and bounding box of every body, scratch
+    trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig)
     cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks: S slots of C = SOA_CHUNK columns, rows
                           W = SOA_STRIDE apart; indices, inputs
                           and results of the box-overlapping pairs (forces.contacts.contact_forces_soa)
@@ -44,10 +46,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .forces.beams import link_force_cs
+from .forces.beams import LINK_OUT_ROWS, link_forces_soa
 from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
 from .integrate import correct, correct_parallel, predict, predict_parallel
 from .neighbors import build_body_index, build_pairs
+from .simd_math import sincos
 
 # indices into prm
 P_DT = 0
@@ -109,14 +112,25 @@ def drive_all(gear, driven, drive_ref, phase, omega, dt):
         _drive_body(gear, driven[d], drive_ref[d], phase, omega, dt)
 
 
+@njit(cache=True, error_model="numpy")
+def body_trig(gear, cos_out, sin_out):
+    """cos φ and sin φ of every body into cos_out, sin_out [N] (contiguous), on SIMD lanes: libm's
+    sin and cos cost more than the rest of frames together."""
+    for i in range(gear.shape[1]):
+        s, c = sincos(gear[0, i, 2])
+        cos_out[i] = c
+        sin_out[i] = s
+
+
 @njit(cache=True)
-def frames(gear, verts, wv, box, mass, prm, force):
+def frames(gear, verts, wv, box, mass, prm, force, trig):
     """World vertices wv [N, 3, 2] of every body; box [N, 6] = cos φ, sin φ and the axis-aligned
     bounding box (x_min, x_max, y_min, y_max, cm); force [N, 3] set to the external forces: gravity,
-    and the settling drag −m·c·v (only while the placed rows settle)."""
+    and the settling drag −m·c·v (only while the placed rows settle). trig [2, N] scratch."""
+    body_trig(gear, trig[0], trig[1])
     for i in range(gear.shape[1]):
-        c = math.cos(gear[0, i, 2])
-        s = math.sin(gear[0, i, 2])
+        c = trig[0, i]
+        s = trig[1, i]
         x = gear[0, i, 0]
         y = gear[0, i, 1]
         x0 = 1e300
@@ -147,11 +161,12 @@ def frames(gear, verts, wv, box, mass, prm, force):
 
 
 @njit(cache=True, parallel=True)
-def frames_parallel(gear, verts, wv, box, mass, prm, force):
+def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
     """``frames`` over Numba's threads."""
+    body_trig(gear, trig[0], trig[1])
     for i in prange(gear.shape[1]):
-        c = math.cos(gear[0, i, 2])
-        s = math.sin(gear[0, i, 2])
+        c = trig[0, i]
+        s = trig[1, i]
         x = gear[0, i, 0]
         y = gear[0, i, 1]
         x0 = 1e300
@@ -266,49 +281,70 @@ def pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, cand, X, R, pair_
 
 
 @njit(cache=True)
-def links_scatter(link_ij, link_par, gear, box, inv_dt, link_out, force):
-    """Beam forces of every link added into force [N, 3]; link_out[l] = (fax, fay, ta, tb, energy)."""
-    for l in range(link_ij.shape[0]):
-        a = link_ij[l, 0]
-        b = link_ij[l, 1]
-        fax, fay, ta, tb, e = link_force_cs(
-            gear[0, a, 0], gear[0, a, 1], box[a, 0], box[a, 1],
-            gear[1, a, 0] * inv_dt, gear[1, a, 1] * inv_dt, gear[1, a, 2] * inv_dt,
-            gear[0, b, 0], gear[0, b, 1], box[b, 0], box[b, 1],
-            gear[1, b, 0] * inv_dt, gear[1, b, 1] * inv_dt, gear[1, b, 2] * inv_dt,
-            link_par[l, 1], link_par[l, 2], link_par[l, 3], link_par[l, 4],
-            link_par[l, 5], link_par[l, 6], link_par[l, 7], link_par[l, 8], int(link_par[l, 0]))
-        force[a, 0] += fax
-        force[a, 1] += fay
-        force[a, 2] += ta
-        force[b, 0] -= fax
-        force[b, 1] -= fay
-        force[b, 2] += tb
-        link_out[l, 0] = fax
-        link_out[l, 1] = fay
-        link_out[l, 2] = ta
-        link_out[l, 3] = tb
-        link_out[l, 4] = e
+def gather_link_block(link_ij, lo, n, gear, box, inv_dt, X):
+    """Body state of links lo..lo+n−1 into columns 0..n−1 of a link block X [14·SOA_STRIDE]
+    (rows as in forces.beams.link_forces_soa)."""
+    C = SOA_STRIDE
+    for i in range(n):
+        a = link_ij[lo + i, 0]
+        b = link_ij[lo + i, 1]
+        X[i] = gear[0, a, 0]
+        X[C + i] = gear[0, a, 1]
+        X[2 * C + i] = box[a, 0]
+        X[3 * C + i] = box[a, 1]
+        X[4 * C + i] = gear[1, a, 0] * inv_dt
+        X[5 * C + i] = gear[1, a, 1] * inv_dt
+        X[6 * C + i] = gear[1, a, 2] * inv_dt
+        X[7 * C + i] = gear[0, b, 0]
+        X[8 * C + i] = gear[0, b, 1]
+        X[9 * C + i] = box[b, 0]
+        X[10 * C + i] = box[b, 1]
+        X[11 * C + i] = gear[1, b, 0] * inv_dt
+        X[12 * C + i] = gear[1, b, 1] * inv_dt
+        X[13 * C + i] = gear[1, b, 2] * inv_dt
+
+
+@njit(cache=True)
+def links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
+    """Beam forces of every link added into force [N, 3], in link order, block by block: gather the
+    state (lX [S, 14·W], slot 0), compute on SIMD lanes with the static parameter blocks
+    link_blk [B, 9·W] (lR [S, 5·W]), add."""
+    C = SOA_STRIDE
+    nl = link_ij.shape[0]
+    for c in range((nl + SOA_CHUNK - 1) // SOA_CHUNK):
+        lo = c * SOA_CHUNK
+        n = min(SOA_CHUNK, nl - lo)
+        gather_link_block(link_ij, lo, n, gear, box, inv_dt, lX[0])
+        link_forces_soa(n, lX[0], link_blk[c], lR[0])
+        for i in range(n):
+            a = link_ij[lo + i, 0]
+            b = link_ij[lo + i, 1]
+            fax = lR[0, i]
+            fay = lR[0, C + i]
+            force[a, 0] += fax
+            force[a, 1] += fay
+            force[a, 2] += lR[0, 2 * C + i]
+            force[b, 0] -= fax
+            force[b, 1] -= fay
+            force[b, 2] += lR[0, 3 * C + i]
 
 
 @njit(cache=True, parallel=True)
-def links_rows_parallel(link_ij, link_par, gear, box, inv_dt, link_out):
-    """Per link l: link_out[l] = (fax, fay, ta, tb, energy), over Numba's threads."""
-    for l in prange(link_ij.shape[0]):
-        a = link_ij[l, 0]
-        b = link_ij[l, 1]
-        fax, fay, ta, tb, e = link_force_cs(
-            gear[0, a, 0], gear[0, a, 1], box[a, 0], box[a, 1],
-            gear[1, a, 0] * inv_dt, gear[1, a, 1] * inv_dt, gear[1, a, 2] * inv_dt,
-            gear[0, b, 0], gear[0, b, 1], box[b, 0], box[b, 1],
-            gear[1, b, 0] * inv_dt, gear[1, b, 1] * inv_dt, gear[1, b, 2] * inv_dt,
-            link_par[l, 1], link_par[l, 2], link_par[l, 3], link_par[l, 4],
-            link_par[l, 5], link_par[l, 6], link_par[l, 7], link_par[l, 8], int(link_par[l, 0]))
-        link_out[l, 0] = fax
-        link_out[l, 1] = fay
-        link_out[l, 2] = ta
-        link_out[l, 3] = tb
-        link_out[l, 4] = e
+def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
+    """Per link l: link_out[l] = (fax, fay, ta, tb, energy), over Numba's threads; scratch slot t
+    takes blocks t, t + S, … as in pairs_rows_parallel."""
+    nl = link_ij.shape[0]
+    nblocks = (nl + SOA_CHUNK - 1) // SOA_CHUNK
+    nslots = lX.shape[0]
+    for t in prange(nslots):
+        for c in range(t, nblocks, nslots):
+            lo = c * SOA_CHUNK
+            n = min(SOA_CHUNK, nl - lo)
+            gather_link_block(link_ij, lo, n, gear, box, inv_dt, lX[t])
+            link_forces_soa(n, lX[t], link_blk[c], lR[t])
+            for i in range(n):
+                for col in range(LINK_OUT_ROWS):
+                    link_out[lo + i, col] = lR[t, col * SOA_STRIDE + i]
 
 
 @njit(cache=True, parallel=True)
@@ -381,9 +417,9 @@ def maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref,
 
 @njit(cache=True)
 def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
-                   driven, drive_ref, link_ij, link_par, link_start, link_entries,
+                   driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                    pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                   wv, box, cand, pX, pR, pair_out, link_out, force, prm, clock, coef):
+                   wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef):
     """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
@@ -397,18 +433,18 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
                            cell_start, cell_next, cell_tmp, False, False)
         if st != STATUS_OK:
             return st
-        frames(gear, verts, wv, box, mass, prm, force)
+        frames(gear, verts, wv, box, mass, prm, force, trig)
         pairs_scatter(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, force)
-        links_scatter(link_ij, link_par, gear, box, inv_dt, link_out, force)
+        links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
         correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return STATUS_OK
 
 
 @njit(cache=True)
 def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
-                     driven, drive_ref, link_ij, link_par, link_start, link_entries,
+                     driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                     wv, box, cand, pX, pR, pair_out, link_out, force, prm, clock, coef):
+                     wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef):
     """Same as advance_serial with the body, pair and link loops spread over Numba's threads."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
@@ -422,18 +458,19 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
                            cell_start, cell_next, cell_tmp, False, True)
         if st != STATUS_OK:
             return st
-        frames_parallel(gear, verts, wv, box, mass, prm, force)
+        frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
         pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
-        links_rows_parallel(link_ij, link_par, gear, box, inv_dt, link_out)
+        links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
         gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
         correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return STATUS_OK
 
 
 @njit(cache=True)
-def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_par, link_start,
+def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_blk, link_start,
                     link_entries, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
-                    cell_next, cell_tmp, wv, box, cand, pX, pR, pair_out, link_out, force, prm, force_build):
+                    cell_next, cell_tmp, wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm,
+                    force_build):
     """Forces and torques on every body at the current state; fills ``force`` [N, 3], ``pair_out``
     [K, 7] (all columns) and ``link_out``. The pair list is rebuilt if ``force_build`` or if a body
     moved more than skin/2 since this list's last build."""
@@ -442,9 +479,9 @@ def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_p
     if st != STATUS_OK:
         return st
     inv_dt = 1.0 / prm[P_DT]
-    frames(gear, verts, wv, box, mass, prm, force)
+    frames(gear, verts, wv, box, mass, prm, force, trig)
     pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
-    links_rows_parallel(link_ij, link_par, gear, box, inv_dt, link_out)
+    links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
     gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
     return STATUS_OK
 

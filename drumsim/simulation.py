@@ -18,6 +18,7 @@ import numpy as np
 from . import engine as E
 from .config import Config, load_config
 from .errors import InputError
+from .forces.beams import LINK_OUT_ROWS, LINK_X_ROWS, link_param_blocks
 from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
 from .integrate import corrector_coefficients
 from .observables import measure
@@ -86,6 +87,11 @@ class Simulation:
         self.species = np.ascontiguousarray(sc.species)
         self.link_ij = np.ascontiguousarray(sc.link_ij)
         self.link_par = np.ascontiguousarray(sc.link_par)
+        # the links' parameters as static structure-of-arrays blocks, and the blocks' scratch
+        self.link_blk = link_param_blocks(self.link_par)
+        slots = numba.config.NUMBA_NUM_THREADS
+        self.lX = np.zeros((slots, LINK_X_ROWS * SOA_STRIDE))
+        self.lR = np.zeros((slots, LINK_OUT_ROWS * SOA_STRIDE))
         self.link_start, self.link_entries = _link_index(self.link_ij, n)
         self.driven = sc.driven
         self.drive_ref = sc.drive_ref
@@ -119,6 +125,7 @@ class Simulation:
         self.link_out = np.zeros((len(self.link_ij), 5))
         self.force_buf = np.zeros((n, 3))
         self.box = np.zeros((n, 6))
+        self.trig = np.zeros((2, n))
         # the API's and the observables' own force buffers: evaluating them never touches the run's
         self._api = (np.zeros((n, 3)), np.zeros((len(self.link_ij), 5)), np.zeros((n, 3, 2)),
                      np.zeros((n, 6)))
@@ -215,11 +222,11 @@ class Simulation:
                 st = forces_sim(self, b)
             else:
                 st = E.evaluate_forces(self.gear, self.mass, self.verts, self.rb, self.size, self.grain,
-                                       self.species, self.link_ij, self.link_par, self.link_start,
+                                       self.species, self.link_ij, self.link_blk, self.link_start,
                                        self.link_entries, b.pairs, b.body_start, b.body_entries, b.nl_ref,
                                        b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv, self.box,
-                                       b.cand, b.pX, b.pR, b.pair_out, self.link_out, self.force_buf,
-                                       self.prm, force_build)
+                                       self.trig, b.cand, b.pX, b.pR, self.lX, self.lR, b.pair_out, self.link_out,
+                                       self.force_buf, self.prm, force_build)
         finally:
             self.force_buf, self.link_out, self.wv, self.box = run_buffers
         if st != E.STATUS_OK:
@@ -243,10 +250,10 @@ class Simulation:
         else:
             st = fn(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts, self.rb,
                     self.size, self.grain, self.species, self.driven, self.drive_ref, self.link_ij,
-                    self.link_par, self.link_start, self.link_entries, b.pairs, b.body_start,
+                    self.link_blk, self.link_start, self.link_entries, b.pairs, b.body_start,
                     b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv,
-                    self.box, b.cand, b.pX, b.pR, b.pair_out, self.link_out, self.force_buf, self.prm,
-                    self.clock, self.coef)
+                    self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR, b.pair_out, self.link_out,
+                    self.force_buf, self.prm, self.clock, self.coef)
         if st != E.STATUS_OK:
             raise FloatingPointError(f"pair list overflow ({b.nl_int[3]} pairs for capacity "
                                      f"{len(b.pairs)}): overlaps have blown up")

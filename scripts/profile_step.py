@@ -41,9 +41,9 @@ def _rep_correct(reps, gear, force, inv_mass, inv_inertia, half_dt2, coef):
 
 
 @njit
-def _rep_frames(reps, gear, verts, wv, box, mass, prm, force):
+def _rep_frames(reps, gear, verts, wv, box, mass, prm, force, trig):
     for _ in range(reps):
-        E.frames(gear, verts, wv, box, mass, prm, force)
+        E.frames(gear, verts, wv, box, mass, prm, force, trig)
 
 
 @njit
@@ -53,9 +53,9 @@ def _rep_pairs(reps, pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, force)
 
 
 @njit
-def _rep_links(reps, link_ij, link_par, gear, box, inv_dt, link_out, force):
+def _rep_links(reps, link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
     for _ in range(reps):
-        E.links_scatter(link_ij, link_par, gear, box, inv_dt, link_out, force)
+        E.links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
 
 
 @njit
@@ -107,11 +107,11 @@ def main():
         ("correct", timed(_rep_correct, sim.gear.copy(), sim.force_buf, sim.inv_mass, sim.inv_inertia,
                           0.5 * sim.dt ** 2, sim.coef, reps=reps)),
         ("frames", timed(_rep_frames, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm,
-                         sim.force_buf.copy(), reps=reps)),
+                         sim.force_buf.copy(), sim.trig, reps=reps)),
         ("pairs", timed(_rep_pairs, b.pairs, b.nl_int[0], sim.gear, sim.wv, sim.box, sim.size,
                         sim.prm[E.P_Y], b.cand, b.pX, b.pR, sim.force_buf.copy(), reps=reps)),
-        ("links", timed(_rep_links, sim.link_ij, sim.link_par, sim.gear, sim.box, 1.0 / sim.dt,
-                        sim.link_out.copy(), sim.force_buf.copy(), reps=reps)),
+        ("links", timed(_rep_links, sim.link_ij, sim.link_blk, sim.gear, sim.box, 1.0 / sim.dt, sim.lX,
+                        sim.lR, sim.force_buf.copy(), reps=reps)),
     ]
     nb = b
     nl_int = nb.nl_int.copy()

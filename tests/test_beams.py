@@ -321,3 +321,46 @@ def test_scenario_links():
                               *lp[l, 1:5], lp[l, 5], lp[l, 6], lp[l, 7], lp[l, 8], int(lp[l, 0]))
                    for l, (a, b) in enumerate(lij)])
     assert np.abs(fa[:, :4]).max() < 1e-6 and np.abs(fa[:, 4]).max() < 1e-15
+
+
+def test_soa_links_equal_scalar_and_param_blocks():
+    """link_forces_soa over a block equals link_force_cs column by column, in both forms, for
+    bent, stretched and moving links; link_param_blocks puts link c·SOA_CHUNK + i in column i of
+    block c."""
+    import math as _m
+
+    from drumsim.forces.beams import (LINK_OUT_ROWS, LINK_X_ROWS, link_force_cs, link_forces_soa,
+                                      link_param_blocks)
+    from drumsim.forces.contacts import SOA_CHUNK, SOA_STRIDE
+
+    rng = np.random.default_rng(21)
+    n = SOA_CHUNK + 77                          # two blocks, the second partly filled
+    par = np.column_stack([rng.integers(0, 2, n).astype(float), np.cos(rng.uniform(0, 6, n)),
+                           np.sin(rng.uniform(0, 6, n)), np.cos(rng.uniform(0, 6, n)),
+                           np.sin(rng.uniform(0, 6, n)), rng.uniform(0.03, 0.1, n),
+                           rng.uniform(1e4, 1e6, n), rng.uniform(1e-5, 1e-4, n), rng.uniform(0, 10, n)])
+    blocks = link_param_blocks(par)
+    assert blocks.shape == (2, 9 * SOA_STRIDE)
+    assert np.array_equal(blocks[1].reshape(9, SOA_STRIDE)[:, 76], par[SOA_CHUNK + 76])
+    assert np.all(blocks[1].reshape(9, SOA_STRIDE)[:, 77:] == 0.0)
+    state = rng.normal(size=(n, LINK_X_ROWS))
+    phi = rng.uniform(-20, 20, (n, 2))
+    state[:, 2], state[:, 3] = np.cos(phi[:, 0]), np.sin(phi[:, 0])
+    state[:, 9], state[:, 10] = np.cos(phi[:, 1]), np.sin(phi[:, 1])
+    state[:, 4:7] *= 10.0
+    state[:, 11:14] *= 10.0
+    for c in range(2):
+        lo = c * SOA_CHUNK
+        cnt = min(SOA_CHUNK, n - lo)
+        X = np.zeros(LINK_X_ROWS * SOA_STRIDE)
+        for r in range(LINK_X_ROWS):
+            X[r * SOA_STRIDE:r * SOA_STRIDE + cnt] = state[lo:lo + cnt, r]
+        out = np.zeros(LINK_OUT_ROWS * SOA_STRIDE)
+        link_forces_soa(cnt, X, blocks[c], out)
+        out = out.reshape(LINK_OUT_ROWS, SOA_STRIDE)
+        for i in range(0, cnt, 7):
+            l = lo + i
+            p = par[l]
+            ref = link_force_cs(*state[l, :14], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[0])
+            assert tuple(out[:, i]) == ref
+            assert all(_m.isfinite(v) for v in ref)

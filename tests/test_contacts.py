@@ -180,3 +180,43 @@ def test_concentric_containment_has_a_finite_direction():
     fbx, fby, ta, tb, q, depth, fb = force(A, B)
     assert fb == 1 and np.isfinite([fbx, fby, ta, tb]).all()
     assert math.hypot(fbx, fby) == pytest.approx(Y * 1.125, rel=1e-12)
+
+
+def test_soa_block_equals_scalar_kernel():
+    """contact_forces_soa (the SIMD loop the engine runs) gives, column by column, exactly the
+    values of contact_force_xy: overlapping, disjoint, containment and concentric pairs mixed, and
+    a column count that leaves a remainder after the SIMD lanes."""
+    from drumsim.forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS, contact_forces_soa
+
+    rng = np.random.default_rng(11)
+    rows = []
+    for A, B in random_pairs(rng, 120):
+        rows.append((A, B, A.mean(axis=0), B.mean(axis=0), 0.1))
+    for _ in range(60):                       # mostly disjoint
+        A = random_triangle(rng, 0.1) + rng.uniform(-2, 2, 2)
+        rows.append((A, random_triangle(rng, 0.1) + A.mean(axis=0) + rng.normal(size=2) * 0.3,
+                     A.mean(axis=0), None, 0.08))
+    for _ in range(20):                       # b inside a, and concentric
+        A = random_triangle(rng, 1.0)
+        c = A.mean(axis=0)
+        B = (A - c) * 0.3 + c
+        rows.append((A, B, c, B.mean(axis=0) + rng.normal(size=2) * 1e-3, 0.5))
+        rows.append((A, B, c, c, 0.5))
+    m = len(rows)
+    assert m % 8 != 0 and m <= SOA_CHUNK
+    X = np.zeros(X_ROWS * SOA_STRIDE)
+    for i, (A, B, ra, rb, size) in enumerate(rows):
+        rb = B.mean(axis=0) if rb is None else rb
+        vals = [*A.ravel(), *B.ravel(), *ra, *rb, size]
+        X[np.arange(X_ROWS) * SOA_STRIDE + i] = vals
+    out = np.full(OUT_ROWS * SOA_STRIDE, np.nan)
+    contact_forces_soa(m, X, Y, out)
+    out = out.reshape(OUT_ROWS, SOA_STRIDE)
+    kinds = {"overlap": 0, "none": 0, "fallback": 0}
+    for i, (A, B, ra, rb, size) in enumerate(rows):
+        rb = B.mean(axis=0) if rb is None else rb
+        ref = contact_force_xy(*A.ravel(), *B.ravel(), *ra, *rb, Y, size)
+        assert tuple(out[:, i]) == ref, i
+        kinds["none" if ref[4] == 0 else ("fallback" if ref[6] else "overlap")] += 1
+    assert np.all(np.isnan(out[:, m:m + 1]))            # columns past m untouched
+    assert min(kinds.values()) >= 15, kinds

@@ -382,7 +382,8 @@ def test_settling_drag_is_minus_m_c_v_and_only_while_settling():
     prm[E.P_GY] = -981.0
     prm[E.P_DRAG] = 200.0
     force = np.zeros((1, 3))
-    E.frames(gear, np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, 6)), np.array([2.0]), prm, force)
+    E.frames(gear, np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, 6)), np.array([2.0]), prm, force,
+             np.zeros((2, 1)))
     assert force[0] == pytest.approx([-2.0 * 200.0 * 3.0, 2.0 * (-981.0) + 2.0 * 200.0 * 4.0, 0.0], rel=1e-12)
 
     sim = Simulation.from_config("configs/tiny.toml", threads=1)
@@ -392,3 +393,52 @@ def test_settling_drag_is_minus_m_c_v_and_only_while_settling():
     assert sim.prm[E.P_DRAG] == SETTLE_DRAG
     sim.run(first.end - sim.step + 1)
     assert sim.prm[E.P_DRAG] == 0.0
+
+
+def test_blocks_do_not_depend_on_scratch_slots(settled):
+    """The per-pair and per-link rows of the block kernels are the same, bit for bit, whatever the
+    number of scratch slots (threads) the blocks are spread over; the tiny pile's pair list spans
+    two blocks. And the serial scatter adds up to the gathered rows."""
+    from drumsim.forces.beams import LINK_OUT_ROWS, LINK_X_ROWS
+    from drumsim.forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
+
+    sim = settled[0]
+    b = sim.nb
+    npairs = int(b.nl_int[0])
+    assert npairs > SOA_CHUNK
+    n, nl = sim.n, len(sim.link_ij)
+    wv, box, trig, force0 = np.zeros((n, 3, 2)), np.zeros((n, 6)), np.zeros((2, n)), np.zeros((n, 3))
+    E.frames(sim.gear, sim.verts, wv, box, sim.mass, sim.prm, force0, trig)
+    inv_dt = 1.0 / sim.dt
+    rows = {}
+    for slots in (1, 3):
+        cand = np.zeros((slots, SOA_CHUNK), dtype=np.int64)
+        pX, pR = np.zeros((slots, X_ROWS * SOA_STRIDE)), np.zeros((slots, OUT_ROWS * SOA_STRIDE))
+        lX, lR = np.zeros((slots, LINK_X_ROWS * SOA_STRIDE)), np.zeros((slots, LINK_OUT_ROWS * SOA_STRIDE))
+        pair_out = np.full((npairs, OUT_ROWS), np.nan)
+        link_out = np.full((nl, LINK_OUT_ROWS), np.nan)
+        E.pairs_rows_parallel(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[E.P_Y], cand, pX, pR,
+                              pair_out)
+        E.links_rows_parallel(sim.link_ij, sim.link_blk, sim.gear, box, inv_dt, lX, lR, link_out)
+        rows[slots] = (pair_out, link_out)
+    assert np.array_equal(rows[1][0], rows[3][0]) and np.array_equal(rows[1][1], rows[3][1])
+    pair_out, link_out = rows[1]
+    assert np.all(np.isfinite(pair_out)) and (pair_out[:, 4] > 0).sum() > 20
+    # serial scatter = the rows summed per body
+    f_serial = force0.copy()
+    E.pairs_scatter(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[E.P_Y], sim.nb.cand, sim.nb.pX,
+                    sim.nb.pR, f_serial)
+    E.links_scatter(sim.link_ij, sim.link_blk, sim.gear, box, inv_dt, sim.lX, sim.lR, f_serial)
+    f_rows = force0.copy()
+    P = b.pairs[:npairs]
+    for c, sgn in ((0, -1.0), (1, 1.0)):
+        np.add.at(f_rows[:, 0], P[:, c], sgn * pair_out[:, 0])
+        np.add.at(f_rows[:, 1], P[:, c], sgn * pair_out[:, 1])
+        np.add.at(f_rows[:, 2], P[:, c], pair_out[:, 2 + c])
+    Lk = sim.link_ij
+    for c, sgn in ((0, 1.0), (1, -1.0)):
+        np.add.at(f_rows[:, 0], Lk[:, c], sgn * link_out[:, 0])
+        np.add.at(f_rows[:, 1], Lk[:, c], sgn * link_out[:, 1])
+        np.add.at(f_rows[:, 2], Lk[:, c], link_out[:, 2 + c])
+    scale = np.abs(f_serial).max()
+    assert np.allclose(f_serial, f_rows, rtol=0, atol=1e-11 * scale)

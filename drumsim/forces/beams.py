@@ -23,27 +23,24 @@ torques dyn·cm, energies erg.
 
 Link arrays (built by the scenario):
     link_ij   [L, 2] int64: bodies A, B
-    link_par  [L, 8] float64: uAx, uAy (beam direction in A's body frame), uBx, uBy (in B's frame),
-              L0 (cm), E·per_link (g/s²), I (cm³), γ·per_link (g/s)
+    link_par  [L, 9] float64: form (FORM_PAPER or FORM_CONSISTENT), uAx, uAy (beam direction in A's
+              body frame), uBx, uBy (in B's frame), L0 (cm), E·per_link (g/s²), I (cm³),
+              γ·per_link (g/s)
 """
 
 import math
 
+import numpy as np
 from numba import njit
+
+from ..simd_math import atan2
+from .contacts import SOA_CHUNK, SOA_STRIDE
 
 FORM_PAPER = 0
 FORM_CONSISTENT = 1
 
 
-@njit(cache=True, inline="always")
-def _angle(s, c):
-    """atan2(s, c); for c > 0 (every intact beam) atan(s/c) is the same angle and about twice as fast."""
-    if c > 0.0:
-        return math.atan(s / c)
-    return math.atan2(s, c)
-
-
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def link_force(xa, ya, pa, vxa, vya, wa, xb, yb, pb, vxb, vyb, wb, uax, uay, ubx, uby, L0, E, I, gamma, form):
     """Force on A (fx, fy) (the force on B is its negative), torques on A and B, and the elastic energy.
 
@@ -53,16 +50,18 @@ def link_force(xa, ya, pa, vxa, vya, wa, xb, yb, pb, vxb, vyb, wb, uax, uay, ubx
                          vxb, vyb, wb, uax, uay, ubx, uby, L0, E, I, gamma, form)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def link_force_cs(xa, ya, ca, sa, vxa, vya, wa, xb, yb, cb, sb, vxb, vyb, wb, uax, uay, ubx, uby, L0, E, I,
                   gamma, form):
     """``link_force`` with the bodies' angles given as (cos, sin): the engine computes them once per
-    body and step for the world vertices."""
+    body and step for the world vertices. Branch-free (simd_math.atan2, the form a select), so a
+    loop over links runs on SIMD lanes (link_forces_soa)."""
     dx = xb - xa
     dy = yb - ya
     L = math.sqrt(dx * dx + dy * dy)
-    ux = dx / L
-    uy = dy / L
+    inv_L = 1.0 / L
+    ux = dx * inv_L
+    uy = dy * inv_L
     nx = -uy
     ny = ux
     # beam directions fixed in the bodies
@@ -70,25 +69,65 @@ def link_force_cs(xa, ya, ca, sa, vxa, vya, wa, xb, yb, cb, sb, vxb, vyb, wb, ua
     eay = sa * uax + ca * uay
     ebx = cb * ubx - sb * uby
     eby = sb * ubx + cb * uby
-    tha = _angle(ux * eay - uy * eax, ux * eax + uy * eay)
-    thb = _angle(ux * eby - uy * ebx, ux * ebx + uy * eby)
+    tha = atan2(ux * eay - uy * eax, ux * eax + uy * eay)
+    thb = atan2(ux * eby - uy * ebx, ux * ebx + uy * eby)
     # rates: Θ̇ = ω − ψ̇ with ψ the chord angle, ψ̇ = (v_B − v_A)·n / L; L̇ = (v_B − v_A)·d
     rvx = vxb - vxa
     rvy = vyb - vya
-    psidot = (rvx * nx + rvy * ny) / L
+    psidot = (rvx * nx + rvy * ny) * inv_L
     ldot = rvx * ux + rvy * uy
     thadot = wa - psidot
     thbdot = wb - psidot
-    eil = E * I / L
-    ma = eil * (4.0 * tha + 2.0 * thb) + gamma * I / L * thadot
-    mb = eil * (2.0 * tha + 4.0 * thb) + gamma * I / L * thbdot
-    ft = (ma + mb) / L
-    fa_axial = E * (L - L0) + gamma * ldot
+    eil = E * I * inv_L
+    gil = gamma * I * inv_L
+    ma = eil * (4.0 * tha + 2.0 * thb) + gil * thadot
+    mb = eil * (2.0 * tha + 4.0 * thb) + gil * thbdot
+    ft = (ma + mb) * inv_L
     quad = tha * tha + tha * thb + thb * thb
-    if form == FORM_CONSISTENT:
-        fa_axial -= 2.0 * E * I / (L * L) * quad
+    fa_axial = E * (L - L0) + gamma * ldot - (2.0 * eil * inv_L * quad if form == FORM_CONSISTENT else 0.0)
     # force on B: ft·n − fa_axial·d ; on A the opposite
     fbx = ft * nx - fa_axial * ux
     fby = ft * ny - fa_axial * uy
     energy = 0.5 * E * (L - L0) * (L - L0) + 2.0 * eil * quad
     return -fbx, -fby, -ma, -mb, energy
+
+
+# Structure-of-arrays link blocks (link_forces_soa), laid out like the contact blocks
+# (forces.contacts.SOA_CHUNK columns, rows SOA_STRIDE apart): 14 rows of body state per block,
+# the 9 link parameters in static blocks (link_param_blocks), 5 rows of results.
+LINK_X_ROWS = 14
+LINK_OUT_ROWS = 5
+
+
+def link_param_blocks(link_par):
+    """Static parameter blocks [nblocks, 9·SOA_STRIDE] of link_par [L, 9]: block c holds links
+    c·SOA_CHUNK … in its columns, parameter j in row j (kind, uAx, uAy, uBx, uBy, L0, E, I, γ)."""
+    n = link_par.shape[0]
+    nb = max(1, -(-n // SOA_CHUNK))
+    out = np.zeros((nb, 9, SOA_STRIDE))
+    for c in range(nb):
+        blk = link_par[c * SOA_CHUNK:(c + 1) * SOA_CHUNK]
+        out[c, :, :len(blk)] = blk.T
+    return out.reshape(nb, 9 * SOA_STRIDE)
+
+
+@njit(cache=True, error_model="numpy")
+def link_forces_soa(n, X, P, out):
+    """link_force_cs for the links in columns 0..n−1 (n ≤ SOA_CHUNK) of a block, on SIMD lanes.
+
+    X [14·SOA_STRIDE]: rows xa, ya (cm), cos φa, sin φa, vxa, vya (cm/s), ωa (1/s), then the same
+    for B. P [9·SOA_STRIDE]: the block's parameters (link_param_blocks). out [5·SOA_STRIDE]: rows
+    fax, fay (dyn, on A), ta, tb (dyn·cm), energy (erg).
+    """
+    C = SOA_STRIDE
+    for i in range(n):
+        fax, fay, ta, tb, e = link_force_cs(
+            X[i], X[C + i], X[2 * C + i], X[3 * C + i], X[4 * C + i], X[5 * C + i], X[6 * C + i],
+            X[7 * C + i], X[8 * C + i], X[9 * C + i], X[10 * C + i], X[11 * C + i], X[12 * C + i],
+            X[13 * C + i], P[C + i], P[2 * C + i], P[3 * C + i], P[4 * C + i], P[5 * C + i],
+            P[6 * C + i], P[7 * C + i], P[8 * C + i], P[i])
+        out[i] = fax
+        out[C + i] = fay
+        out[2 * C + i] = ta
+        out[3 * C + i] = tb
+        out[4 * C + i] = e
