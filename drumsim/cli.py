@@ -46,7 +46,7 @@ def main():
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a config key (TOML value)")
 @click.option("--resume", is_flag=True, help="continue the run in the run directory from its checkpoint")
 @click.option("--quiet", is_flag=True, help="no progress and no summary")
-@click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Numba threads (default run.threads or all cores)")
+@click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Numba threads (default run.threads, 1)")
 def run(config, run_dir, sets, resume, quiet, threads):
     """Run a scenario (no CONFIG: the built-in demo) into a run directory."""
     from .config import parse_set

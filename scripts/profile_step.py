@@ -6,7 +6,9 @@ is called ``--reps`` times inside one compiled loop on the frozen state (so Pyth
 is not counted), and the whole step is timed the same way. Prints µs per call and the pair
 statistics (listed, passing the box test, overlapping).
 
-    python scripts/profile_step.py [--reps 2000] [--warm 0.5]
+    python scripts/profile_step.py [--reps 2000] [--warm 0.5] [--threads 1]
+
+With --threads > 1 the parallel path's kernels are timed instead (rows, gather, prange loops).
 """
 
 from __future__ import annotations
@@ -16,13 +18,23 @@ import os
 import time
 from pathlib import Path
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+def _args():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=2000)
+    ap.add_argument("--warm", type=float, default=0.5, help="simulated seconds before timing")
+    ap.add_argument("--threads", type=int, default=1)
+    return ap.parse_args()
+
+
+ARGS = _args()
+os.environ["NUMBA_NUM_THREADS"] = str(ARGS.threads)   # before Numba starts
 
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from drumsim import engine as E  # noqa: E402
-from drumsim.integrate import correct, predict  # noqa: E402
+from drumsim.integrate import correct, correct_parallel, predict, predict_parallel  # noqa: E402
 from drumsim.simulation import Simulation  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +79,42 @@ def _rep_rebuild(reps, gear, rb, grain, prm, pairs, body_start, body_entries, nl
 
 
 @njit
+def _rep_predict_par(reps, gear):
+    for _ in range(reps):
+        predict_parallel(gear)
+
+
+@njit
+def _rep_correct_par(reps, gear, force, inv_mass, inv_inertia, half_dt2, coef):
+    for _ in range(reps):
+        correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+
+
+@njit
+def _rep_frames_par(reps, gear, verts, wv, box, mass, prm, force, trig):
+    for _ in range(reps):
+        E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
+
+
+@njit
+def _rep_pair_rows(reps, pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, pair_out):
+    for _ in range(reps):
+        E.pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, pair_out)
+
+
+@njit
+def _rep_link_rows(reps, link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
+    for _ in range(reps):
+        E.links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
+
+
+@njit
+def _rep_gather(reps, link_start, link_entries, link_out, body_start, body_entries, pair_out, force):
+    for _ in range(reps):
+        E.gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
+
+
+@njit
 def _box_pass(pairs, npairs, box):
     m = 0
     for k in range(npairs):
@@ -86,14 +134,11 @@ def timed(fn, *args, reps):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reps", type=int, default=2000)
-    ap.add_argument("--warm", type=float, default=0.5, help="simulated seconds before timing")
-    args = ap.parse_args()
+    args = ARGS
     over = {"grains.n_grains": 250, "schedule.omega_min": 0.5, "schedule.omega_max": 0.5,
             "schedule.branches": "up", "schedule.settle_time": 0.3, "schedule.relax_time": 0.2,
             "schedule.stage_time": 100.0, "time.dt": 2e-5}
-    sim = Simulation.from_config(ROOT / "configs" / "paper.toml", overrides=over, threads=1)
+    sim = Simulation.from_config(ROOT / "configs" / "paper.toml", overrides=over, threads=args.threads)
     sim.run(int(round(args.warm / 2e-5)))
     b = sim.nb
     reps = args.reps
@@ -102,7 +147,23 @@ def main():
     sim.advance(reps)
     t_step = (time.perf_counter() - t0) / reps * 1e6
     g = sim.gear.copy()
-    rows = [
+    if sim.parallel:
+        rows = [
+            ("predict", timed(_rep_predict_par, g, reps=reps)),
+            ("correct", timed(_rep_correct_par, sim.gear.copy(), sim.force_buf, sim.inv_mass, sim.inv_inertia,
+                              0.5 * sim.dt ** 2, sim.coef, reps=reps)),
+            ("frames", timed(_rep_frames_par, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm,
+                             sim.force_buf.copy(), sim.trig, reps=reps)),
+            ("pair rows", timed(_rep_pair_rows, b.pairs, b.nl_int[0], sim.gear, sim.wv, sim.box, sim.size,
+                                sim.prm[E.P_Y], b.cand, b.pX, b.pR, b.pair_out, reps=reps)),
+            ("link rows", timed(_rep_link_rows, sim.link_ij, sim.link_blk, sim.gear, sim.box, 1.0 / sim.dt,
+                                sim.lX, sim.lR, sim.link_out, reps=reps)),
+            ("gather", timed(_rep_gather, sim.link_start, sim.link_entries, sim.link_out, b.body_start,
+                             b.body_entries, b.pair_out, sim.force_buf.copy(), reps=reps)),
+        ]
+    else:
+        rows = []
+    rows += [] if sim.parallel else [
         ("predict", timed(_rep_predict, g, reps=reps)),
         ("correct", timed(_rep_correct, sim.gear.copy(), sim.force_buf, sim.inv_mass, sim.inv_inertia,
                           0.5 * sim.dt ** 2, sim.coef, reps=reps)),
