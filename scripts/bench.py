@@ -8,7 +8,11 @@ compiled. Timed: 20,000 steps on 1 and on 2 Numba threads. Then the peer
 runs in the same invocation, and the ratio is printed. Ends with one ``BENCH`` line per case in the
 peers' format (DESIGN §7).
 
-    python scripts/bench.py [--steps 20000] [--threads 1 2] [--no-peer] [--shapes squares disks]
+    python scripts/bench.py [--steps 20000] [--repeat 3] [--threads 1 2] [--no-peer] [--shapes squares disks]
+
+Each case (and each peer) is timed --repeat times and the fastest repetition is reported, with all
+of them in the comment lines: the machine this was written on swings by ±20 % between
+identical runs (other tenants), and the best of a few is the stable measure of what the code does.
 
 The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
 ~/.cache/drumsim/peers-venv/bin/python (``make peers-venv`` creates it).
@@ -29,9 +33,10 @@ PEERS = ROOT.parent / "shared" / "peers"
 DEFAULT_PEER_PY = Path.home() / ".cache" / "drumsim" / "peers-venv" / "bin" / "python"
 
 
-def bench_case(shape: str, threads: int, steps: int, n_grains: int = 250) -> dict:
+def bench_case(shape: str, threads: int, steps: int, n_grains: int = 250, repeat: int = 3) -> dict:
     """Time ``steps`` steps of the warmed-up drum on ``threads`` Numba threads in a fresh process
-    (so the thread count is set before Numba starts). Returns the parsed BENCH fields."""
+    (so the thread count is set before Numba starts), ``repeat`` times in a row. Returns the parsed
+    BENCH fields of the fastest repetition and all repetitions' steps/s."""
     code = f"""
 import time, numba
 from drumsim.simulation import Simulation
@@ -42,11 +47,14 @@ if {shape!r} != "squares":
     over["drum.wall_elements"] = 80   # the disk models' wall: touching disks of 0.15 cm
 sim = Simulation.from_config("{ROOT / 'configs' / 'paper.toml'}", overrides=over, threads={threads})
 sim.run(int(round(0.5 / 2e-5)))          # settle + spin-up, compiles the kernels
-t0 = time.perf_counter()
-sim.run({steps})
-wall = time.perf_counter() - t0
+walls = []
+for _ in range({repeat}):
+    t0 = time.perf_counter()
+    sim.run({steps})
+    walls.append(time.perf_counter() - t0)
 bodies = int((sim.scenario.grain >= 0).sum())
-print(f"RESULT {{wall}} {{bodies}} {{sim.n}} {{numba.get_num_threads()}}")
+print(f"RESULT {{min(walls)}} {{bodies}} {{sim.n}} {{numba.get_num_threads()}}")
+print("WALLS " + " ".join(str(w) for w in walls))
 """
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
@@ -56,10 +64,12 @@ print(f"RESULT {{wall}} {{bodies}} {{sim.n}} {{numba.get_num_threads()}}")
         raise RuntimeError(f"benchmark {shape}/{threads} failed:\n{out.stderr[-2000:]}")
     wall = float(m.group(1))
     grain_bodies = int(m.group(2))
+    walls = [float(w) for w in re.search(r"WALLS (.*)", out.stdout).group(1).split()]
     sps = steps / wall
     unit = "triangle" if shape == "squares" else "particle"
     return {"name": f"drumsim-{shape}", "N": n_grains, "threads": threads, "steps": steps, "wall_s": wall,
-            "steps_per_s": sps, f"{unit}_steps_per_s": sps * grain_bodies, "bodies": int(m.group(3))}
+            "steps_per_s": sps, f"{unit}_steps_per_s": sps * grain_bodies, "bodies": int(m.group(3)),
+            "all_steps_per_s": [steps / w for w in walls]}
 
 
 def bench_line(r: dict) -> str:
@@ -68,7 +78,16 @@ def bench_line(r: dict) -> str:
             f"steps_per_s={r['steps_per_s']:.1f} {unit}={r[unit]:.4g}")
 
 
-def run_peer(shape: str, steps: int, n: int = 250) -> dict | None:
+def run_peer(shape: str, steps: int, n: int = 250, repeat: int = 3) -> dict | None:
+    """The peer ``repeat`` times; the fastest run's PEER line and all runs' steps/s."""
+    runs = [r for r in (_run_peer_once(shape, steps, n) for _ in range(repeat)) if r]
+    if not runs:
+        return None
+    best = max(runs, key=lambda r: r["steps_per_s"])
+    return {**best, "all_steps_per_s": [r["steps_per_s"] for r in runs]}
+
+
+def _run_peer_once(shape: str, steps: int, n: int) -> dict | None:
     py = Path(os.environ.get("PEER_PYTHON", DEFAULT_PEER_PY))
     script = PEERS / "lammps_drum.py"
     if not py.exists() or not script.exists():
@@ -88,6 +107,7 @@ def run_peer(shape: str, steps: int, n: int = 250) -> dict | None:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=3, help="timed repetitions per case (the fastest is reported)")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--shapes", nargs="+", default=["squares", "disks"], choices=["squares", "disks", "compound"])
     ap.add_argument("--no-peer", action="store_true")
@@ -97,14 +117,17 @@ def main(argv=None):
     for shape in a.shapes:
         results = []
         for t in a.threads:
-            r = bench_case(shape, t, a.steps)
+            r = bench_case(shape, t, a.steps, repeat=a.repeat)
             results.append(r)
-            print(f"# drumsim {shape} threads={t}: {r['steps_per_s']:.0f} steps/s ({r['bodies']} bodies)")
+            print(f"# drumsim {shape} threads={t}: {r['steps_per_s']:.0f} steps/s ({r['bodies']} bodies; "
+                  f"repetitions {', '.join(f'{v:.0f}' for v in r['all_steps_per_s'])})")
             lines.append(bench_line(r))
         peer_shape = "squares" if shape == "squares" else "disks"
-        peer = None if a.no_peer or shape == "compound" else run_peer(peer_shape, a.steps)
+        peer = None if a.no_peer or shape == "compound" else run_peer(peer_shape, a.steps, repeat=a.repeat)
         if peer:
             lines.append(peer["line"])
+            print(f"# lammps-{peer_shape}: {peer['steps_per_s']:.0f} steps/s (repetitions "
+                  f"{', '.join(f'{v:.0f}' for v in peer['all_steps_per_s'])})")
             for r in results:
                 print(f"# ratio drumsim-{shape} threads={r['threads']} / lammps-{peer_shape}: "
                       f"{r['steps_per_s'] / peer['steps_per_s']:.2f}")
