@@ -31,9 +31,9 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     wv [N, 3, 2]          world vertices scratch
     box [N, 6]            cos φ, sin φ and bounding box of every body, scratch
     trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig)
-    cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks: S slots of C = SOA_CHUNK columns, rows
-                          W = SOA_STRIDE apart; indices, inputs
-                          and results of the box-overlapping pairs (forces.contacts.contact_forces_soa)
+    cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks of the box-overlapping pairs: indices,
+                          inputs and results, S slots of C = SOA_CHUNK columns with rows
+                          W = SOA_STRIDE apart (forces.contacts.contact_forces_soa)
     pair_out [K, 7]       per pair: fbx, fby, ta, tb, Q, depth ratio, fallback
     link_out [L, 5]       per link: fax, fay, ta, tb, energy
     force [N, 3]          total force (dyn) and torque (dyn·cm) per body at the last evaluation
