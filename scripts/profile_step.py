@@ -41,77 +41,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @njit
-def _rep_predict(reps, gear):
+def _repeat(reps, kernel, args):
+    """kernel(*args) ``reps`` times in one compiled loop (no Python call overhead per call)."""
     for _ in range(reps):
-        predict(gear)
+        kernel(*args)
 
 
 @njit
-def _rep_correct(reps, gear, force, inv_mass, inv_inertia, half_dt2, coef):
-    for _ in range(reps):
-        correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
-
-
-@njit
-def _rep_frames(reps, gear, verts, wv, box, mass, prm, force, trig):
-    for _ in range(reps):
-        E.frames(gear, verts, wv, box, mass, prm, force, trig)
-
-
-@njit
-def _rep_pairs(reps, pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, force):
-    for _ in range(reps):
-        E.pairs_scatter(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, force)
-
-
-@njit
-def _rep_links(reps, link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
-    for _ in range(reps):
-        E.links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
-
-
-@njit
-def _rep_rebuild(reps, gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                 cell_start, cell_next, cell_tmp):
-    for _ in range(reps):
-        E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                        cell_start, cell_next, cell_tmp, True, False)
-
-
-@njit
-def _rep_predict_par(reps, gear):
-    for _ in range(reps):
-        predict_parallel(gear)
-
-
-@njit
-def _rep_correct_par(reps, gear, force, inv_mass, inv_inertia, half_dt2, coef):
-    for _ in range(reps):
-        correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
-
-
-@njit
-def _rep_frames_par(reps, gear, verts, wv, box, mass, prm, force, trig):
-    for _ in range(reps):
-        E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
-
-
-@njit
-def _rep_pair_rows(reps, pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, pair_out):
-    for _ in range(reps):
-        E.pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, pair_out)
-
-
-@njit
-def _rep_link_rows(reps, link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
-    for _ in range(reps):
-        E.links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
-
-
-@njit
-def _rep_gather(reps, link_start, link_entries, link_out, body_start, body_entries, pair_out, force):
-    for _ in range(reps):
-        E.gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
+def _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next,
+             cell_tmp):
+    E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
+                    cell_next, cell_tmp, True, False)
 
 
 @njit
@@ -126,10 +66,11 @@ def _box_pass(pairs, npairs, box):
     return m
 
 
-def timed(fn, *args, reps):
-    fn(1, *args)
+def timed(kernel, *args, reps):
+    """µs per call of kernel(*args), timed over ``reps`` calls after a compiling one."""
+    _repeat(1, kernel, args)
     t0 = time.perf_counter()
-    fn(reps, *args)
+    _repeat(reps, kernel, args)
     return (time.perf_counter() - t0) / reps * 1e6
 
 
@@ -147,36 +88,38 @@ def main():
     sim.advance(reps)
     t_step = (time.perf_counter() - t0) / reps * 1e6
     g = sim.gear.copy()
+    f = sim.force_buf.copy()
+    half_dt2 = 0.5 * sim.dt ** 2
+    inv_dt = 1.0 / sim.dt
+    state = (sim.gear, sim.wv, sim.box)
     if sim.parallel:
         rows = [
-            ("predict", timed(_rep_predict_par, g, reps=reps)),
-            ("correct", timed(_rep_correct_par, sim.gear.copy(), sim.force_buf, sim.inv_mass, sim.inv_inertia,
-                              0.5 * sim.dt ** 2, sim.coef, reps=reps)),
-            ("frames", timed(_rep_frames_par, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm,
-                             sim.force_buf.copy(), sim.trig, reps=reps)),
-            ("pair rows", timed(_rep_pair_rows, b.pairs, b.nl_int[0], sim.gear, sim.wv, sim.box, sim.size,
-                                sim.prm[E.P_Y], b.cand, b.pX, b.pR, b.pair_out, reps=reps)),
-            ("link rows", timed(_rep_link_rows, sim.link_ij, sim.link_blk, sim.gear, sim.box, 1.0 / sim.dt,
+            ("predict", timed(predict_parallel, g, reps=reps)),
+            ("correct", timed(correct_parallel, g, f, sim.inv_mass, sim.inv_inertia, half_dt2, sim.coef,
+                              reps=reps)),
+            ("frames", timed(E.frames_parallel, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm, f,
+                             sim.trig, reps=reps)),
+            ("pair rows", timed(E.pairs_rows_parallel, b.pairs, b.nl_int[0], *state, sim.size, sim.prm[E.P_Y],
+                                b.cand, b.pX, b.pR, b.pair_out, reps=reps)),
+            ("link rows", timed(E.links_rows_parallel, sim.link_ij, sim.link_blk, sim.gear, sim.box, inv_dt,
                                 sim.lX, sim.lR, sim.link_out, reps=reps)),
-            ("gather", timed(_rep_gather, sim.link_start, sim.link_entries, sim.link_out, b.body_start,
-                             b.body_entries, b.pair_out, sim.force_buf.copy(), reps=reps)),
+            ("gather", timed(E.gather_parallel, sim.link_start, sim.link_entries, sim.link_out, b.body_start,
+                             b.body_entries, b.pair_out, f, reps=reps)),
         ]
     else:
-        rows = []
-    rows += [] if sim.parallel else [
-        ("predict", timed(_rep_predict, g, reps=reps)),
-        ("correct", timed(_rep_correct, sim.gear.copy(), sim.force_buf, sim.inv_mass, sim.inv_inertia,
-                          0.5 * sim.dt ** 2, sim.coef, reps=reps)),
-        ("frames", timed(_rep_frames, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm,
-                         sim.force_buf.copy(), sim.trig, reps=reps)),
-        ("pairs", timed(_rep_pairs, b.pairs, b.nl_int[0], sim.gear, sim.wv, sim.box, sim.size,
-                        sim.prm[E.P_Y], b.cand, b.pX, b.pR, sim.force_buf.copy(), reps=reps)),
-        ("links", timed(_rep_links, sim.link_ij, sim.link_blk, sim.gear, sim.box, 1.0 / sim.dt, sim.lX,
-                        sim.lR, sim.force_buf.copy(), reps=reps)),
-    ]
+        rows = [
+            ("predict", timed(predict, g, reps=reps)),
+            ("correct", timed(correct, g, f, sim.inv_mass, sim.inv_inertia, half_dt2, sim.coef, reps=reps)),
+            ("frames", timed(E.frames, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm, f, sim.trig,
+                             reps=reps)),
+            ("pairs", timed(E.pairs_scatter, b.pairs, b.nl_int[0], *state, sim.size, sim.prm[E.P_Y], b.cand,
+                            b.pX, b.pR, f, reps=reps)),
+            ("links", timed(E.links_scatter, sim.link_ij, sim.link_blk, sim.gear, sim.box, inv_dt, sim.lX,
+                            sim.lR, f, reps=reps)),
+        ]
     nb = b
     nl_int = nb.nl_int.copy()
-    t_build = timed(_rep_rebuild, sim.gear, sim.rb, sim.grain, sim.prm, nb.pairs.copy(),
+    t_build = timed(_rebuild, sim.gear, sim.rb, sim.grain, sim.prm, nb.pairs.copy(),
                     nb.body_start.copy(), nb.body_entries.copy(), nb.nl_ref.copy(), nl_int,
                     sim.cell_start.copy(), nb.cell_next.copy(), nb.cell_tmp.copy(), reps=max(reps // 10, 1))
     rows.append(("one rebuild", t_build))
