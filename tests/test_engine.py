@@ -442,3 +442,35 @@ def test_blocks_do_not_depend_on_scratch_slots(settled):
         np.add.at(f_rows[:, 2], Lk[:, c], link_out[:, 2 + c])
     scale = np.abs(f_serial).max()
     assert np.allclose(f_serial, f_rows, rtol=0, atol=1e-11 * scale)
+
+
+def test_numba_cache_is_keyed_on_all_sources(tmp_path):
+    """Kernels inline functions from other files, so the disk cache directory is named after a hash
+    of every source file: editing geometry.py alone (not contacts.py, whose kernel inlines it)
+    moves the cache; NUMBA_CACHE_DIR set by the user is left alone."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import drumsim
+    pkg = tmp_path / "src" / "drumsim"
+    shutil.copytree(Path(drumsim.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    code = "import os, drumsim; print(os.environ['NUMBA_CACHE_DIR'])"
+
+    def cache_dir(**env):
+        e = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        e.update(XDG_CACHE_HOME=str(tmp_path / "cache"), PYTHONPATH=str(pkg.parent), **env)
+        out = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True,
+                             cwd=tmp_path, check=True)
+        return out.stdout.strip()
+
+    first = cache_dir()
+    assert first.startswith(str(tmp_path / "cache" / "drumsim" / "numba"))
+    assert cache_dir() == first
+    with open(pkg / "geometry.py", "a") as f:
+        f.write("\n# edited\n")
+    second = cache_dir()
+    assert second != first and Path(second).is_dir()
+    assert cache_dir(NUMBA_CACHE_DIR=str(tmp_path / "mine")) == str(tmp_path / "mine")
