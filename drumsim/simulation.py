@@ -216,6 +216,9 @@ class Simulation:
             b.nl_ref[:] = np.inf
         run_buffers = (self.force_buf, self.link_out, self.wv, self.box)
         self.force_buf, self.link_out, self.wv, self.box = self._api
+        # the evaluation's row kernels are parallel builds: on a one-thread run they must not wake
+        # Numba's other threads, which would then spin on the second core after every sample
+        numba.set_num_threads(self.threads)
         try:
             if self.disk_arrays is not None:
                 from .engine_disks import forces_sim
