@@ -49,6 +49,21 @@ def _inv(d):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _on_line(fa, fb, tol):
+    """Both ends of a segment within tol of an edge line (edge-function values fa, fb)."""
+    return (abs(fa) <= tol) & (abs(fb) <= tol)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _snap(fa, fb, on, keep):
+    """The edge-function values (fa, fb) of a segment's ends against one edge line, except for a
+    segment on that line (``on``): then it counts as inside (+1, +1) if ``keep``, else as outside
+    (−1, −1), decided once instead of by the signs of two round-off residues."""
+    v = 1.0 if keep else -1.0
+    return (v if on else fa), (v if on else fb)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _piece(px, py, qx, qy, t_in, t_out):
     """Boundary-integral terms of the piece [t_in, t_out] of the segment p→q: (x0 y1 − x1 y0, its
     first moments' weights in x and y, and the piece's vector). All exactly 0 for an empty piece."""
@@ -143,17 +158,48 @@ def tri_overlap_xy(ox, oy, wa1x, wa1y, wa2x, wa2y, wb0x, wb0y, wb1x, wb1y, wb2x,
     i20 = _inv(_cross(-ax2, -ay2, g0x, g0y))
     i21 = _inv(_cross(-ax2, -ay2, g1x, g1y))
     i22 = _inv(_cross(-ax2, -ay2, g2x, g2y))
+    # Collinear edges. Where an edge of b lies on an edge line of a, the signs of the
+    # edge-function residues are round-off, and deciding them independently for a's and b's
+    # pieces breaks the boundary loop: a spurious area of up to the triangle (origin, segment),
+    # 18 % of P² for two squares touching face to face at the same angle. One decision per pair
+    # of edges (oKV: both ends of b's edge V within 1e-8 of a's edge K's length of its line)
+    # serves both: b's piece is inside a when the two edges run the same way (both triangles on
+    # the same side; the overlap's boundary has that stretch once) and outside when they run
+    # opposite ways (the triangles meet only along the line); a's piece is then outside. 1e-8
+    # also covers the near-parallel edges whose crossing would be ill-conditioned; what it
+    # ignores is a sliver under 1e-8·P thick (area < 1e-8·P², a force < 1e-5 of a grain's weight).
+    ta0 = 1e-8 * (ax1 * ax1 + ay1 * ay1)
+    ta1 = 1e-8 * (e1x * e1x + e1y * e1y)
+    ta2 = 1e-8 * (ax2 * ax2 + ay2 * ay2)
+    o00 = _on_line(s00, s01, ta0)
+    o01 = _on_line(s01, s02, ta0)
+    o02 = _on_line(s02, s00, ta0)
+    o10 = _on_line(s10, s11, ta1)
+    o11 = _on_line(s11, s12, ta1)
+    o12 = _on_line(s12, s10, ta1)
+    o20 = _on_line(s20, s21, ta2)
+    o21 = _on_line(s21, s22, ta2)
+    o22 = _on_line(s22, s20, ta2)
     # b's edges inside a: they carry the chord and the crossings
-    ti, to, nc = _clip3(s00, s01, -s00 * i00, s10, s11, -s10 * i10, s20, s21, -s20 * i20)
+    f0a, f0b = _snap(s00, s01, o00, ax1 * g0x + ay1 * g0y > 0.0)
+    f1a, f1b = _snap(s10, s11, o10, e1x * g0x + e1y * g0y > 0.0)
+    f2a, f2b = _snap(s20, s21, o20, -ax2 * g0x - ay2 * g0y > 0.0)
+    ti, to, nc = _clip3(f0a, f0b, -s00 * i00, f1a, f1b, -s10 * i10, f2a, f2b, -s20 * i20)
     area2, mx, my, chx, chy = _piece(bx0, by0, bx1, by1, ti, to)
-    ti, to, n1 = _clip3(s01, s02, -s01 * i01, s11, s12, -s11 * i11, s21, s22, -s21 * i21)
+    f0a, f0b = _snap(s01, s02, o01, ax1 * g1x + ay1 * g1y > 0.0)
+    f1a, f1b = _snap(s11, s12, o11, e1x * g1x + e1y * g1y > 0.0)
+    f2a, f2b = _snap(s21, s22, o21, -ax2 * g1x - ay2 * g1y > 0.0)
+    ti, to, n1 = _clip3(f0a, f0b, -s01 * i01, f1a, f1b, -s11 * i11, f2a, f2b, -s21 * i21)
     w, sx, sy, dx, dy = _piece(bx1, by1, bx2, by2, ti, to)
     area2 += w
     mx += sx
     my += sy
     chx += dx
     chy += dy
-    ti, to, n2 = _clip3(s02, s00, -s02 * i02, s12, s10, -s12 * i12, s22, s20, -s22 * i22)
+    f0a, f0b = _snap(s02, s00, o02, ax1 * g2x + ay1 * g2y > 0.0)
+    f1a, f1b = _snap(s12, s10, o12, e1x * g2x + e1y * g2y > 0.0)
+    f2a, f2b = _snap(s22, s20, o22, -ax2 * g2x - ay2 * g2y > 0.0)
+    ti, to, n2 = _clip3(f0a, f0b, -s02 * i02, f1a, f1b, -s12 * i12, f2a, f2b, -s22 * i22)
     w, sx, sy, dx, dy = _piece(bx2, by2, bx0, by0, ti, to)
     area2 += w
     mx += sx
@@ -162,17 +208,26 @@ def tri_overlap_xy(ox, oy, wa1x, wa1y, wa2x, wa2y, wb0x, wb0y, wb1x, wb1y, wb2x,
     chy += dy
     nc += n1 + n2
     # a's edges inside b
-    ti, to, n1 = _clip3(r00, r01, r00 * i00, r10, r11, r10 * i01, r20, r21, r20 * i02)
+    f0a, f0b = _snap(r00, r01, o00, False)
+    f1a, f1b = _snap(r10, r11, o01, False)
+    f2a, f2b = _snap(r20, r21, o02, False)
+    ti, to, n1 = _clip3(f0a, f0b, r00 * i00, f1a, f1b, r10 * i01, f2a, f2b, r20 * i02)
     w, sx, sy, dx, dy = _piece(0.0, 0.0, ax1, ay1, ti, to)
     area2 += w
     mx += sx
     my += sy
-    ti, to, n1 = _clip3(r01, r02, r01 * i10, r11, r12, r11 * i11, r21, r22, r21 * i12)
+    f0a, f0b = _snap(r01, r02, o10, False)
+    f1a, f1b = _snap(r11, r12, o11, False)
+    f2a, f2b = _snap(r21, r22, o12, False)
+    ti, to, n1 = _clip3(f0a, f0b, r01 * i10, f1a, f1b, r11 * i11, f2a, f2b, r21 * i12)
     w, sx, sy, dx, dy = _piece(ax1, ay1, ax2, ay2, ti, to)
     area2 += w
     mx += sx
     my += sy
-    ti, to, n1 = _clip3(r02, r00, r02 * i20, r12, r10, r12 * i21, r22, r20, r22 * i22)
+    f0a, f0b = _snap(r02, r00, o20, False)
+    f1a, f1b = _snap(r12, r10, o21, False)
+    f2a, f2b = _snap(r22, r20, o22, False)
+    ti, to, n1 = _clip3(f0a, f0b, r02 * i20, f1a, f1b, r12 * i21, f2a, f2b, r22 * i22)
     w, sx, sy, dx, dy = _piece(ax2, ay2, 0.0, 0.0, ti, to)
     area2 += w
     mx += sx

@@ -335,3 +335,35 @@ def test_grain_triangles_tile_the_square():
     assert np.allclose(J, P * P / 18.0, rtol=1e-12)
     L0 = np.linalg.norm(cents[1] - cents[0])
     assert L0 == pytest.approx(P * math.sqrt(2.0) / 3.0, rel=1e-14)
+
+
+def test_faces_at_the_same_angle_touching_or_barely_overlapping():
+    """Two grains' quarter-squares face to face at (nearly) the same angle, as placed rows are when
+    they land: the facing edges are collinear up to round-off, exactly touching, or overlapping by
+    1e-16 … 1e-1 of P, tilted against each other by 0 … 1e-9 rad, anywhere in the drum. Against
+    shapely the area stays within 1e-8 P², the most a sliver under the collinearity tolerance
+    (1e-8 of the edge) can hold: deciding the two collinear pieces separately from the signs of
+    round-off residues gave up to 18 % of P² here."""
+    rng = np.random.default_rng(12)
+
+    def quarter(P, k):
+        c = [np.array([P / 2, -P / 2]), np.array([P / 2, P / 2]), np.array([-P / 2, P / 2]),
+             np.array([-P / 2, -P / 2])]
+        return np.array([[0.0, 0.0], c[k], c[(k + 1) % 4]])
+
+    worst = 0.0
+    exact = 0
+    for trial in range(4000):
+        P = rng.uniform(0.1, 0.2)
+        phi = rng.uniform(0, 2 * math.pi) if trial % 2 else rng.choice([0.0, math.pi / 2, math.pi])
+        dphi = 0.0 if trial % 3 == 0 else rng.choice([-1, 1]) * 10 ** rng.uniform(-17, -9)
+        delta = P * (rng.choice([0.0, 1e-16, -1e-16, 1e-13]) if trial % 4 == 0 else 10 ** rng.uniform(-16, -1))
+        cen = rng.uniform(-2, 2, 2)
+        A = quarter(P, 0) @ rot(phi).T + cen                                  # its side at x = P/2
+        B = (quarter(P, 2) @ rot(dphi).T + [P - delta, P * rng.uniform(-0.6, 0.6)]) @ rot(phi).T + cen
+        Q = shapely_reference(A, B)[0]
+        q = overlap(A, B)[0]
+        worst = max(worst, abs(q - Q) / (P * P))
+        exact += Q < 1e-12 * P * P
+    assert worst < 1e-8, worst
+    assert exact > 500                     # the touching cases were there
