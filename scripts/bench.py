@@ -8,11 +8,13 @@ compiled. Timed: 20,000 steps on 1 and on 2 Numba threads. Then the peer
 runs in the same invocation, and the ratio is printed. Ends with one ``BENCH`` line per case in the
 peers' format (DESIGN §7).
 
-    python scripts/bench.py [--steps 20000] [--repeat 3] [--threads 1 2] [--no-peer] [--shapes squares disks]
+    python scripts/bench.py [--steps 20000] [--repeat 5] [--threads 1 2] [--no-peer] [--shapes squares disks]
 
-Each case (and each peer) is timed --repeat times and the fastest repetition is reported, with all
-of them in the comment lines: the machine this was written on swings by ±20 % between
-identical runs (other tenants), and the best of a few is the stable measure of what the code does.
+The cases and the peer are timed in --repeat rounds, each round running every case and then the
+peer once, so that the two meet the same machine: the one this was written on swings by 20–30 %
+between identical runs minutes apart (other tenants; the SIMD-bound squares kernels more than
+LAMMPS's scalar code). Reported: the fastest round of each (BENCH/PEER lines) and, per round, the
+ratio drumsim / peer, with their median.
 
 The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
 ~/.cache/drumsim/peers-venv/bin/python (``make peers-venv`` creates it).
@@ -107,7 +109,8 @@ def _run_peer_once(shape: str, steps: int, n: int) -> dict | None:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
-    ap.add_argument("--repeat", type=int, default=3, help="timed repetitions per case (the fastest is reported)")
+    ap.add_argument("--repeat", type=int, default=5,
+                    help="rounds; each times every case and the peer once, one after the other")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--shapes", nargs="+", default=["squares", "disks"], choices=["squares", "disks", "compound"])
     ap.add_argument("--no-peer", action="store_true")
@@ -115,22 +118,34 @@ def main(argv=None):
     print(f"# {time.strftime('%Y-%m-%d %H:%M')} on {os.cpu_count()} cores ({_cpu_name()})")
     lines = []
     for shape in a.shapes:
-        results = []
-        for t in a.threads:
-            r = bench_case(shape, t, a.steps, repeat=a.repeat)
-            results.append(r)
-            print(f"# drumsim {shape} threads={t}: {r['steps_per_s']:.0f} steps/s ({r['bodies']} bodies; "
-                  f"repetitions {', '.join(f'{v:.0f}' for v in r['all_steps_per_s'])})")
-            lines.append(bench_line(r))
         peer_shape = "squares" if shape == "squares" else "disks"
-        peer = None if a.no_peer or shape == "compound" else run_peer(peer_shape, a.steps, repeat=a.repeat)
-        if peer:
-            lines.append(peer["line"])
-            print(f"# lammps-{peer_shape}: {peer['steps_per_s']:.0f} steps/s (repetitions "
-                  f"{', '.join(f'{v:.0f}' for v in peer['all_steps_per_s'])})")
-            for r in results:
-                print(f"# ratio drumsim-{shape} threads={r['threads']} / lammps-{peer_shape}: "
-                      f"{r['steps_per_s'] / peer['steps_per_s']:.2f}")
+        want_peer = not a.no_peer and shape != "compound"
+        rounds = []       # per round: {threads: result}, peer result
+        for k in range(a.repeat):
+            res = {t: bench_case(shape, t, a.steps, repeat=1) for t in a.threads}
+            peer = run_peer(peer_shape, a.steps, repeat=1) if want_peer else None
+            rounds.append((res, peer))
+            msg = ", ".join(f"threads={t} {r['steps_per_s']:.0f}" for t, r in res.items())
+            if peer:
+                msg += f"; lammps-{peer_shape} {peer['steps_per_s']:.0f}; ratios " + ", ".join(
+                    f"{r['steps_per_s'] / peer['steps_per_s']:.2f}" for r in res.values())
+            print(f"# round {k + 1} {shape}: {msg}", flush=True)
+        for t in a.threads:
+            best = max((rd[0][t] for rd in rounds), key=lambda r: r["steps_per_s"])
+            print(f"# drumsim {shape} threads={t}: {best['steps_per_s']:.0f} steps/s, best of {a.repeat} "
+                  f"({best['bodies']} bodies)")
+            lines.append(bench_line(best))
+        peers = [rd[1] for rd in rounds if rd[1]]
+        if peers:
+            bp = max(peers, key=lambda r: r["steps_per_s"])
+            lines.append(bp["line"])
+            print(f"# lammps-{peer_shape}: {bp['steps_per_s']:.0f} steps/s, best of {len(peers)}")
+            for t in a.threads:
+                per_round = sorted(rd[0][t]["steps_per_s"] / rd[1]["steps_per_s"] for rd in rounds if rd[1])
+                best_t = max(rd[0][t]["steps_per_s"] for rd in rounds)
+                print(f"# ratio drumsim-{shape} threads={t} / lammps-{peer_shape}: best/best "
+                      f"{best_t / bp['steps_per_s']:.2f}, same-round median {per_round[len(per_round) // 2]:.2f}"
+                      f" (rounds {', '.join(f'{x:.2f}' for x in per_round)})")
     for ln in lines:
         print(ln)
 
