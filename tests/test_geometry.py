@@ -367,3 +367,84 @@ def test_faces_at_the_same_angle_touching_or_barely_overlapping():
         exact += Q < 1e-12 * P * P
     assert worst < 1e-8, worst
     assert exact > 500                     # the touching cases were there
+
+
+def exact_overlap(A, B):
+    """Area and centroid of A ∩ B (both CCW) in exact rational arithmetic: Sutherland–Hodgman
+    clipping of B by A's three closed half-planes, then the shoelace sums. Independent of the kernel
+    and of shapely (which misjudges some exactly collinear cases)."""
+    from fractions import Fraction as Fr
+
+    poly = [(Fr(float(x)), Fr(float(y))) for x, y in B]
+    av = [(Fr(float(x)), Fr(float(y))) for x, y in A]
+    for k in range(3):
+        (px, py), (qx, qy) = av[k], av[(k + 1) % 3]
+        side = [(qx - px) * (p[1] - py) - (qy - py) * (p[0] - px) for p in poly]
+        out = []
+        for i, c in enumerate(poly):
+            d, fc, fd = poly[(i + 1) % len(poly)], side[i], side[(i + 1) % len(poly)]
+            if fc >= 0:
+                out.append(c)
+            if fc * fd < 0:
+                t = fc / (fc - fd)
+                out.append((c[0] + t * (d[0] - c[0]), c[1] + t * (d[1] - c[1])))
+        poly = out
+        if len(poly) < 3:
+            return 0.0, np.zeros(2)
+    a2 = mx = my = Fr(0)
+    for i, (x0, y0) in enumerate(poly):
+        x1, y1 = poly[(i + 1) % len(poly)]
+        w = x0 * y1 - x1 * y0
+        a2, mx, my = a2 + w, mx + w * (x0 + x1), my + w * (y0 + y1)
+    if a2 == 0:
+        return 0.0, np.zeros(2)
+    return float(a2 / 2), np.array([float(mx / (3 * a2)), float(my / (3 * a2))])
+
+
+@pytest.mark.parametrize("family", ["identical", "shared edge, same side", "shared edge, opposite sides",
+                                    "b's edge on a's edge line", "b inside a, touching an edge"])
+def test_exactly_degenerate_pairs_against_exact_arithmetic(family):
+    """Exactly collinear edges, built from the same floating-point vertices, rotated and placed
+    anywhere, vertex order rolled: the first kernel returned up to 41 % of the area for two identical
+    triangles and 38 % for a shared edge. Every family is now within 1e-7 of the size² (area) and
+    1e-8 of the size (centroid) of the exact result. Not better: an edge whose ends sit within the
+    collinearity band (1e-8 of its length) but not on the line leaves its neighbours' pieces a gap
+    of about that offset over the sine of their angle (an adversarial review found up to 1e-5 L²
+    with thin adjacent angles; docs/ARCHITECTURE.md)."""
+    rng = np.random.default_rng(13)
+
+    def third(p, q, side):
+        e = q - p
+        return p + rng.uniform(-0.5, 1.5) * e + side * rng.uniform(0.05, 1.5) * np.array([-e[1], e[0]])
+
+    worst_q = worst_c = 0.0
+    for _ in range(300):
+        A = random_triangle(rng, 1.0, min_area_ratio=0.05)
+        k = rng.integers(3)
+        p, q = A[k], A[(k + 1) % 3]
+        if family == "identical":
+            B = A.copy()
+        elif family == "shared edge, same side":
+            B = np.array([p, q, third(p, q, +1)])
+        elif family == "shared edge, opposite sides":
+            B = np.array([q, p, third(q, p, +1)])
+        elif family == "b's edge on a's edge line":
+            t1, t2 = np.sort(rng.uniform(-0.7, 1.7, 2))
+            P1, P2 = p + t1 * (q - p), p + (t2 + 0.05) * (q - p)
+            B = np.array([P1, P2, third(P1, P2, +1)]) if rng.random() < 0.5 else np.array([P2, P1, third(P2, P1, +1)])
+        else:
+            # a smaller copy of A moved along edge k's normal until its edge k lies on A's edge k
+            c = A.mean(axis=0)
+            B = c + (A - c) * rng.uniform(0.2, 0.9)
+            e = q - p
+            n = np.array([e[1], -e[0]]) / np.linalg.norm(e)                  # outward normal of edge k
+            B = B + n * ((p - B[k]) @ n)
+        phi, s, off = rng.uniform(0, 2 * math.pi), 10 ** rng.uniform(-3, 0), rng.uniform(-3, 3, 2)
+        A, B = (np.roll(T @ rot(phi).T * s + off, rng.integers(3), axis=0) for T in (A, B))
+        q_k, c_k, _, _ = overlap(A, B)
+        Q, C = exact_overlap(A, B)
+        L = s * max(np.linalg.norm(A[i] - A[i - 1]) for i in range(3))
+        worst_q = max(worst_q, abs(q_k - Q) / L ** 2)
+        if Q > 1e-6 * L ** 2:
+            worst_c = max(worst_c, np.abs(c_k - C).max() / L)
+    assert worst_q < 1e-7 and worst_c < 1e-8, (worst_q, worst_c)
