@@ -95,8 +95,8 @@ SCHEMA: dict[str, Any] = {
         "checkpoint_interval": Key(1.0, "float", positive=True, doc="s of simulated time"),
     },
     "run": {
-        # 1 by default: on the 2-core machine this project is measured on, the two cores share
-        # one set of vector units and the parallel path is slower (README, "Measured")
+        # 1 by default: on the 2-core machine this project is measured on, the parallel path is
+        # slower than the serial one (README, "Speed")
         "threads": Key(1, "int", lo=0, hi=1024, doc="Numba threads (1: the serial path); 0 = all cores"),
         "skin": Key(0.2, "float", positive=True, hi=2.0, doc="Verlet skin over size_min"),
         "max_overlap": Key(0.5, "float", positive=True, doc="overlap depth / size that counts as a blow-up"),

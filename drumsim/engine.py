@@ -122,6 +122,40 @@ def body_trig(gear, cos_out, sin_out):
         sin_out[i] = s
 
 
+@njit(cache=True, inline="always")
+def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
+    """frames for body i (shared by the serial and parallel loops)."""
+    c = trig[0, i]
+    s = trig[1, i]
+    x = gear[0, i, 0]
+    y = gear[0, i, 1]
+    x0 = 1e300
+    x1 = -1e300
+    y0 = 1e300
+    y1 = -1e300
+    for k in range(3):
+        vx = verts[i, k, 0]
+        vy = verts[i, k, 1]
+        px = x + c * vx - s * vy
+        py = y + s * vx + c * vy
+        wv[i, k, 0] = px
+        wv[i, k, 1] = py
+        x0 = min(x0, px)
+        x1 = max(x1, px)
+        y0 = min(y0, py)
+        y1 = max(y1, py)
+    box[i, 0] = c
+    box[i, 1] = s
+    box[i, 2] = x0
+    box[i, 3] = x1
+    box[i, 4] = y0
+    box[i, 5] = y1
+    drag = mass[i] * prm[P_DRAG] / prm[P_DT]
+    force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
+    force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
+    force[i, 2] = 0.0
+
+
 @njit(cache=True)
 def frames(gear, verts, wv, box, mass, prm, force, trig):
     """World vertices wv [N, 3, 2] of every body; box [N, 6] = cos φ, sin φ and the axis-aligned
@@ -129,35 +163,7 @@ def frames(gear, verts, wv, box, mass, prm, force, trig):
     and the settling drag −m·c·v (only while the placed rows settle). trig [2, N] scratch."""
     body_trig(gear, trig[0], trig[1])
     for i in range(gear.shape[1]):
-        c = trig[0, i]
-        s = trig[1, i]
-        x = gear[0, i, 0]
-        y = gear[0, i, 1]
-        x0 = 1e300
-        x1 = -1e300
-        y0 = 1e300
-        y1 = -1e300
-        for k in range(3):
-            vx = verts[i, k, 0]
-            vy = verts[i, k, 1]
-            px = x + c * vx - s * vy
-            py = y + s * vx + c * vy
-            wv[i, k, 0] = px
-            wv[i, k, 1] = py
-            x0 = min(x0, px)
-            x1 = max(x1, px)
-            y0 = min(y0, py)
-            y1 = max(y1, py)
-        box[i, 0] = c
-        box[i, 1] = s
-        box[i, 2] = x0
-        box[i, 3] = x1
-        box[i, 4] = y0
-        box[i, 5] = y1
-        drag = mass[i] * prm[P_DRAG] / prm[P_DT]
-        force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
-        force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
-        force[i, 2] = 0.0
+        _frame(i, gear, verts, wv, box, mass, prm, force, trig)
 
 
 @njit(cache=True, parallel=True)
@@ -165,35 +171,7 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
     """``frames`` over Numba's threads."""
     body_trig(gear, trig[0], trig[1])
     for i in prange(gear.shape[1]):
-        c = trig[0, i]
-        s = trig[1, i]
-        x = gear[0, i, 0]
-        y = gear[0, i, 1]
-        x0 = 1e300
-        x1 = -1e300
-        y0 = 1e300
-        y1 = -1e300
-        for k in range(3):
-            vx = verts[i, k, 0]
-            vy = verts[i, k, 1]
-            px = x + c * vx - s * vy
-            py = y + s * vx + c * vy
-            wv[i, k, 0] = px
-            wv[i, k, 1] = py
-            x0 = min(x0, px)
-            x1 = max(x1, px)
-            y0 = min(y0, py)
-            y1 = max(y1, py)
-        box[i, 0] = c
-        box[i, 1] = s
-        box[i, 2] = x0
-        box[i, 3] = x1
-        box[i, 4] = y0
-        box[i, 5] = y1
-        drag = mass[i] * prm[P_DRAG] / prm[P_DT]
-        force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
-        force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
-        force[i, 2] = 0.0
+        _frame(i, gear, verts, wv, box, mass, prm, force, trig)
 
 
 @njit(cache=True)

@@ -161,7 +161,7 @@ def tri_overlap_xy(ox, oy, wa1x, wa1y, wa2x, wa2y, wb0x, wb0y, wb1x, wb1y, wb2x,
     # Collinear edges. Where an edge of b lies on an edge line of a, the signs of the
     # edge-function residues are round-off, and deciding them independently for a's and b's
     # pieces breaks the boundary loop: a spurious area of up to the triangle (origin, segment),
-    # 18 % of P² for two squares touching face to face at the same angle. One decision per pair
+    # several % of P² for two squares touching face to face at the same angle. One decision per pair
     # of edges (oKV: both ends of b's edge V within 1e-8 of a's edge K's length of its line)
     # serves both: b's piece is inside a when the two edges run the same way (both triangles on
     # the same side; the overlap's boundary has that stretch once) and outside when they run

@@ -33,7 +33,7 @@ SETTLE_DRAG = 200.0   # 1/s: terminal speed g/c = 5 cm/s while the placed rows s
 class _NeighbourBuffers:
     """Pair list, CSR index and scratch for one force evaluator."""
 
-    def __init__(self, n, cap):
+    def __init__(self, n, cap, slots):
         self.pairs = np.zeros((cap, 2), dtype=np.int64)
         self.body_start = np.zeros(n + 1, dtype=np.int64)
         self.body_entries = np.zeros(2 * cap, dtype=np.int64)
@@ -43,7 +43,6 @@ class _NeighbourBuffers:
         self.cell_tmp = np.zeros(n, dtype=np.int64)
         self.pair_out = np.zeros((cap, 7))
         # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*)
-        slots = numba.config.NUMBA_NUM_THREADS
         self.cand = np.zeros((slots, SOA_CHUNK), dtype=np.int64)
         self.pX = np.zeros((slots, X_ROWS * SOA_STRIDE))
         self.pR = np.zeros((slots, OUT_ROWS * SOA_STRIDE))
@@ -88,6 +87,7 @@ class Simulation:
         self.link_ij = np.ascontiguousarray(sc.link_ij)
         self.link_par = np.ascontiguousarray(sc.link_par)
         # the links' parameters as static structure-of-arrays blocks, and the blocks' scratch
+        # (one slot per possible thread, like the pair blocks)
         self.link_blk = link_param_blocks(self.link_par)
         slots = numba.config.NUMBA_NUM_THREADS
         self.lX = np.zeros((slots, LINK_X_ROWS * SOA_STRIDE))
@@ -116,8 +116,8 @@ class Simulation:
         self.prm[E.P_DISK_MU] = cfg["disks.mu"]
         self.coef = corrector_coefficients(cfg["time.gear_c0"])
         cap = PAIRS_PER_BODY * n
-        self.nb = _NeighbourBuffers(n, cap)
-        self.nb_api = _NeighbourBuffers(n, cap)
+        self.nb = _NeighbourBuffers(n, cap, slots)
+        self.nb_api = _NeighbourBuffers(n, cap, slots)
         for b in (self.nb, self.nb_api):
             b.nl_int[1] = ncell
         self.cell_start = np.zeros(ncell * ncell + 1, dtype=np.int64)
@@ -218,6 +218,7 @@ class Simulation:
         self.force_buf, self.link_out, self.wv, self.box = self._api
         # the evaluation's row kernels are parallel builds: on a one-thread run they must not wake
         # Numba's other threads, which would then spin on the second core after every sample
+        caller_threads = numba.get_num_threads()
         numba.set_num_threads(self.threads)
         try:
             if self.disk_arrays is not None:
@@ -232,6 +233,7 @@ class Simulation:
                                        self.force_buf, self.prm, force_build)
         finally:
             self.force_buf, self.link_out, self.wv, self.box = run_buffers
+            numba.set_num_threads(caller_threads)
         if st != E.STATUS_OK:
             raise FloatingPointError("pair list overflow: overlaps have blown up")
 

@@ -115,6 +115,8 @@ def main(argv=None):
     ap.add_argument("--shapes", nargs="+", default=["squares", "disks"], choices=["squares", "disks", "compound"])
     ap.add_argument("--no-peer", action="store_true")
     a = ap.parse_args(argv)
+    if a.repeat < 1 or a.steps < 1:
+        ap.error(f"--repeat {a.repeat} and --steps {a.steps}: both must be at least 1")
     print(f"# {time.strftime('%Y-%m-%d %H:%M')} on {os.cpu_count()} cores ({_cpu_name()})")
     lines = []
     for shape in a.shapes:

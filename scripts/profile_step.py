@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from drumsim import engine as E  # noqa: E402
+from drumsim.forces.contacts import SOA_CHUNK, contact_forces_soa  # noqa: E402
 from drumsim.integrate import correct, correct_parallel, predict, predict_parallel  # noqa: E402
 from drumsim.simulation import Simulation  # noqa: E402
 
@@ -52,6 +53,20 @@ def _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_i
              cell_tmp):
     E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
                     cell_next, cell_tmp, True, False)
+
+
+@njit
+def _pair_gather(pairs, npairs, gear, wv, box, size, cand, X):
+    """The box test and gather of every chunk (the first half of pairs_scatter)."""
+    for lo in range(0, npairs, SOA_CHUNK):
+        E.gather_pair_block(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
+
+
+@njit
+def _hot_kernel(m, X, Y, R, times):
+    """The SIMD kernel ``times`` times over one gathered block (in cache, as in the step)."""
+    for _ in range(times):
+        contact_forces_soa(m, X, Y, R)
 
 
 @njit
@@ -123,6 +138,17 @@ def main():
                     nb.body_start.copy(), nb.body_entries.copy(), nb.nl_ref.copy(), nl_int,
                     sim.cell_start.copy(), nb.cell_next.copy(), nb.cell_tmp.copy(), reps=max(reps // 10, 1))
     rows.append(("one rebuild", t_build))
+    extra = []
+    if not sim.parallel:
+        # the contacts' parts: box test and gather timed alone, the rest (SIMD kernel and sums) by
+        # difference; the kernel's cost per pair on one gathered block, in cache as in the step
+        npairs = int(b.nl_int[0])
+        t_gather = timed(_pair_gather, b.pairs, npairs, *state, sim.size, b.cand, b.pX, reps=reps)
+        t_pairs = dict(rows)["pairs"]
+        m = E.gather_pair_block(b.pairs, 0, min(SOA_CHUNK, npairs), *state, sim.size, b.cand[0], b.pX[0])
+        ns = timed(_hot_kernel, m, b.pX[0], sim.prm[E.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
+        extra = [f"pairs = box test and gather {t_gather:.1f} µs + SIMD kernel and sums {t_pairs - t_gather:.1f} µs;"
+                 f" the kernel takes {ns:.1f} ns per box-passing pair"]
     npairs = int(b.nl_int[0])
     npass = _box_pass(b.pairs, npairs, sim.box)
     sim._evaluate(force_build=False)
@@ -133,6 +159,8 @@ def main():
     print(f"{'whole step':>14s} {t_step:8.1f} µs  ({1e6 / t_step:,.0f} steps/s)")
     for name, t in rows:
         print(f"{name:>14s} {t:8.1f} µs")
+    for line in extra:
+        print(line)
 
 
 if __name__ == "__main__":

@@ -474,3 +474,26 @@ def test_numba_cache_is_keyed_on_all_sources(tmp_path):
     second = cache_dir()
     assert second != first and Path(second).is_dir()
     assert cache_dir(NUMBA_CACHE_DIR=str(tmp_path / "mine")) == str(tmp_path / "mine")
+
+
+def test_evaluation_runs_on_the_runs_threads_and_restores_the_callers(monkeypatch):
+    """forces() and measure() evaluate with the run's thread count (a one-thread run must not wake
+    Numba's other threads, which then spin on the second core) and hand the caller's back."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 Numba threads")
+    seen = []
+    original = E.evaluate_forces
+
+    def recording(*args):
+        seen.append(numba.get_num_threads())
+        return original(*args)
+
+    monkeypatch.setattr(E, "evaluate_forces", recording)
+    sim = Simulation.from_config(TINY, threads=1)
+    seen.clear()
+    numba.set_num_threads(2)
+    sim.forces()
+    sim.measure()
+    assert seen == [1, 1] and numba.get_num_threads() == 2

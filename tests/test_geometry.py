@@ -343,7 +343,8 @@ def test_faces_at_the_same_angle_touching_or_barely_overlapping():
     1e-16 … 1e-1 of P, tilted against each other by 0 … 1e-9 rad, anywhere in the drum. Against
     shapely the area stays within 1e-8 P², the most a sliver under the collinearity tolerance
     (1e-8 of the edge) can hold: deciding the two collinear pieces separately from the signs of
-    round-off residues gave up to 18 % of P² here."""
+    round-off residues (the first kernel, git show 2ba0704:drumsim/geometry.py) gave 6.9 % of P²
+    here."""
     rng = np.random.default_rng(12)
 
     def quarter(P, k):
@@ -405,12 +406,12 @@ def exact_overlap(A, B):
                                     "b's edge on a's edge line", "b inside a, touching an edge"])
 def test_exactly_degenerate_pairs_against_exact_arithmetic(family):
     """Exactly collinear edges, built from the same floating-point vertices, rotated and placed
-    anywhere, vertex order rolled: the first kernel returned up to 41 % of the area for two identical
-    triangles and 38 % for a shared edge. Every family is now within 1e-7 of the size² (area) and
-    1e-8 of the size (centroid) of the exact result. Not better: an edge whose ends sit within the
-    collinearity band (1e-8 of its length) but not on the line leaves its neighbours' pieces a gap
-    of about that offset over the sine of their angle (an adversarial review found up to 1e-5 L²
-    with thin adjacent angles; docs/ARCHITECTURE.md)."""
+    anywhere, vertex order rolled: the first kernel (git show 2ba0704:drumsim/geometry.py) fails four
+    of the five families. Every family is now within 1e-7 of the
+    size² (area) and 1e-8 of the size (centroid) of the exact result. Not better: an edge whose
+    ends sit within the collinearity band (1e-8 of its length) but not on the line leaves its
+    neighbours' pieces a gap of about that offset over the sine of their angle (the xfail test
+    below; docs/ARCHITECTURE.md)."""
     rng = np.random.default_rng(13)
 
     def third(p, q, side):
@@ -448,3 +449,17 @@ def test_exactly_degenerate_pairs_against_exact_arithmetic(family):
         if Q > 1e-6 * L ** 2:
             worst_c = max(worst_c, np.abs(c_k - C).max() / L)
     assert worst_q < 1e-7 and worst_c < 1e-8, (worst_q, worst_c)
+
+
+@pytest.mark.xfail(strict=True, reason="known: an edge snapped onto a line inside the collinearity band "
+                                       "leaves its neighbours a gap (docs/ARCHITECTURE.md)")
+def test_edge_inside_the_collinearity_band_but_off_the_line():
+    """b's edge 5e-9 inside a's edge x = 1, running the other way: the two triangles overlap in a
+    sliver of 3.0e-9 (exact arithmetic). The kernel snaps the edge onto the line while b's
+    adjacent edges keep their own residues, and returns 1.5e-6. When the per-vertex decision is
+    made consistent this passes, and strict xfail makes the suite say so."""
+    A = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    B = np.array([[0.999999995, 0.8], [0.999999995, 0.2], [1.001, 0.5]])
+    Q, _ = exact_overlap(A, B)
+    assert Q == pytest.approx(2.999992481805178e-09, rel=1e-12)
+    assert abs(overlap(A, B)[0] - Q) < 1e-10
