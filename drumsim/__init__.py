@@ -38,7 +38,7 @@ def _numba_cache_dir():
 _numba_cache_dir()
 
 from .config import Config, load_config  # noqa: E402,F401
-from .errors import InputError, Interrupted, RunFailed  # noqa: E402,F401
+from .errors import BlowUp, InputError, Interrupted, RunFailed  # noqa: E402,F401
 
 
 def __getattr__(name):

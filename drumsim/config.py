@@ -27,13 +27,19 @@ from .errors import InputError
 @dataclass(frozen=True)
 class Key:
     default: Any
-    kind: str                 # "int" | "float" | "str" | "bool"
+    kind: str                 # "int" | "float" | "str" | "bool" | "float_auto" (a number or "auto")
     lo: float | None = None   # inclusive lower bound
     hi: float | None = None   # inclusive upper bound
     choices: tuple = ()
     positive: bool = False    # strictly > 0
     doc: str = ""
 
+
+# The fidelity study's default (docs/FIDELITY.md): grains that keep their shape under their own weight.
+DEFAULT_DENSITY = 4.0      # g/cm²
+# time.dt = "auto" takes this fraction of the largest stable δt of the grain at rest (docs/STABILITY.md:
+# grains squashed in a loaded bed lose up to 25 % of it, and a run at 0.82 of it failed after 82 s)
+DT_SAFETY = 0.6
 
 SCHEMA: dict[str, Any] = {
     "seed": Key(1, "int", lo=0, doc="seed of the generator for sizes and placement"),
@@ -51,7 +57,8 @@ SCHEMA: dict[str, Any] = {
         "n_grains": Key(0, "int", lo=0, doc="number of grains; 0 = from fill"),
         "size_min": Key(0.1, "float", positive=True, doc="cm"),
         "size_max": Key(0.2, "float", positive=True, doc="cm"),
-        "density": Key(25.0, "float", positive=True, doc="g/cm² (areal), from docs/STABILITY.md"),
+        "density": Key(DEFAULT_DENSITY, "float", positive=True,
+                       doc="g/cm² (areal); the default keeps the grains' shape (docs/FIDELITY.md)"),
         "packing": Key(0.82, "float", lo=0.3, hi=0.95, doc="settled solid fraction used to turn fill into N"),
         "tilt": Key(0.05, "float", lo=0.0, hi=0.5, doc="rad, largest random tilt at placement"),
     },
@@ -74,7 +81,10 @@ SCHEMA: dict[str, Any] = {
         "spring_c": Key(10.0, "float", lo=0.0, doc="compound springs, g/s (2 beams of γ = 5)"),
     },
     "time": {
-        "dt": Key(2e-5, "float", positive=True, doc="s"),
+        "dt": Key("auto", "float_auto", positive=True,
+                  doc="s, or \"auto\": dt_safety × the largest stable δt (resolved in config.toml)"),
+        "dt_safety": Key(DT_SAFETY, "float", positive=True, hi=1.0,
+                         doc="fraction of the largest stable δt that time.dt = \"auto\" takes (docs/STABILITY.md)"),
         "gear_c0": Key(3.0 / 16.0, "float", choices=(3.0 / 16.0, 3.0 / 20.0), doc="3/16 or 3/20"),
         "stability_limit": Key(0.31, "float", positive=True, hi=2.0,
                                doc="largest ω·δt of undamped contacts (Gear, c0 = 3/16: 0.313)"),
@@ -83,7 +93,11 @@ SCHEMA: dict[str, Any] = {
         "omega_min": Key(0.1, "float", lo=0.0, doc="1/s"),
         "omega_max": Key(1.3, "float", lo=0.0, doc="1/s"),
         "omega_step": Key(0.1, "float", positive=True, doc="1/s"),
-        "settle_time": Key(0.3, "float", lo=0.0, doc="s at rest before relaxing"),
+        "settle_time": Key(3.0, "float", lo=0.0,
+                           doc="s at Ω = 0 before relaxing: the cap when settle_speed > 0, else fixed"),
+        "settle_speed": Key(0.5, "float", lo=0.0,
+                            doc="cm/s: settling ends when no grain moves faster (checked every 0.01 s); "
+                                "0 = settle for settle_time"),
         "relax_time": Key(1.5, "float", lo=0.0, doc="s at omega_min before the first stage"),
         "stage_rotations": Key(0.5, "float", positive=True, doc="rotations per stage"),
         "stage_time": Key(0.0, "float", lo=0.0, doc="s per stage; 0 = from stage_rotations"),
@@ -100,6 +114,9 @@ SCHEMA: dict[str, Any] = {
         "threads": Key(1, "int", lo=0, hi=1024, doc="Numba threads (1: the serial path); 0 = all cores"),
         "skin": Key(0.2, "float", positive=True, hi=2.0, doc="Verlet skin over size_min"),
         "max_overlap": Key(0.5, "float", positive=True, doc="overlap depth / size that counts as a blow-up"),
+        "max_bed_strain": Key(0.15, "float", positive=True,
+                              doc="largest estimated self-weight compression of the bottom grain links "
+                                  "accepted before the run starts (warning above 0.05; docs/FIDELITY.md)"),
     },
 }
 
@@ -128,6 +145,14 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
     elif key.kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise InputError(f"config key '{dotted}' = {value}: expected a finite number")
+    elif key.kind == "float_auto":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a number or \"auto\"")
         value = float(value)
         if not math.isfinite(value):
             raise InputError(f"config key '{dotted}' = {value}: expected a finite number")
@@ -234,7 +259,7 @@ class Config:
     def with_overrides(self, overrides: dict[str, Any]) -> "Config":
         flat = dict(self._flat)
         flat.update(overrides)
-        return validate(flat, self.source)
+        return resolve(validate(flat, self.source))
 
 
 class _Section:
@@ -282,8 +307,17 @@ def load_config(path=None, overrides: dict[str, Any] | None = None) -> Config:
             if k not in KEYS:
                 raise _unknown(k)
         flat.update(overrides)
-    return validate(flat, src)
+    return resolve(validate(flat, src))
+
+
+def resolve(cfg: Config) -> Config:
+    """Resolve the values that depend on the model: ``time.dt = "auto"`` becomes a number
+    (stability.auto_dt). The resolved config is what a run records in its config.toml."""
+    if cfg["time.dt"] == "auto":
+        from .stability import auto_dt
+        return cfg.with_overrides({"time.dt": auto_dt(cfg)})
+    return cfg
 
 
 def config_from_text(text: str) -> Config:
-    return validate(_flatten(tomllib.loads(text)))
+    return resolve(validate(_flatten(tomllib.loads(text))))

@@ -15,6 +15,11 @@ class RunFailed(Exception):
     """
 
 
+class BlowUp(RunFailed):
+    """``Simulation.run()`` found the state unphysical (NaN, a grain outside the drum or far too
+    fast, overlaps blown up). The Simulation keeps the failing state for inspection."""
+
+
 class Interrupted(Exception):
     """SIGINT/SIGTERM arrived; a checkpoint was written. Exit code 75."""
 

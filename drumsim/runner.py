@@ -91,7 +91,7 @@ class Run:
         self.done_already = False
         if ck is not None:
             arrays, attrs = ck
-            self.sim.restore(arrays, int(attrs["step"]))
+            self.sim.restore(arrays, int(attrs["step"]), int(attrs.get("settle_steps", -1)))
             self.n_segments = int(attrs["n_segments"])
             self.done_already = bool(attrs["done"])
         dt = cfg["time.dt"]
@@ -115,10 +115,10 @@ class Run:
                                        resume_segments=self.n_segments if self.resumed else None)
 
     def _sample(self):
-        vals, rmax = self.sim.measure()
+        vals, _ = self.sim.measure()
         self.writer.add_sample(self.sim.step, self.sim.time, vals)
         self.last = vals
-        self._check_health(vals, rmax)
+        self._check_health(vals)
 
     def _frame(self):
         st = self.sim.state
@@ -126,6 +126,7 @@ class Run:
                               st.angular_velocity)
 
     def checkpoint(self, done=False):
+        self._check_health()   # a bad state never replaces the last good checkpoint
         self.n_segments = self.writer.commit()
         self._write_state(self.dir / CHECKPOINT, done=done)
 
@@ -137,20 +138,22 @@ class Run:
                  "config_hash": _config_hash(self.cfg.to_toml()), "threads": int(sim.threads),
                  "parallel": bool(sim.parallel),
                  "seed": int(self.cfg["seed"]), "done": bool(done), "drumsim_version": __version__,
+                 "settle_steps": -1 if sim.settle_steps is None else int(sim.settle_steps),
                  "rng_state": json.dumps(sim.rng.bit_generator.state), "reason": reason}
         write_checkpoint(path, sim.checkpoint_arrays(), attrs,
                          units={"gear": "cm, rad (scaled derivatives dt^k/k! d^k/dt^k)",
                                 "clock": "rad", "nl_ref": "cm", "nl_int": "1"})
 
+    def _flush_warnings(self):
+        while self.sim.warnings:
+            msg = self.sim.warnings.pop(0)
+            print(f"warning: {msg}", file=sys.stderr)
+
     # ------------------------------------------------------------------ health
-    def _check_health(self, vals, rmax):
-        sim = self.sim
-        why = None
-        if not np.all(np.isfinite(sim.gear[:2])):
-            why = "NaN or infinity in the state"
-        elif rmax > sim.scenario.drum_radius:
-            why = f"a grain left the drum (distance {rmax:.3f} cm > radius {sim.scenario.drum_radius:g} cm)"
-        elif vals["max_overlap"] > self.cfg["run.max_overlap"]:
+    def _check_health(self, vals=None):
+        """Fail unless the state is physical (Simulation.health, and the overlaps of a sample)."""
+        why = self.sim.health()
+        if why is None and vals is not None and vals["max_overlap"] > self.cfg["run.max_overlap"]:
             why = (f"overlaps blew up (depth/size {vals['max_overlap']:.3g} > run.max_overlap = "
                    f"{self.cfg['run.max_overlap']:g})")
         if why:
@@ -165,14 +168,14 @@ class Run:
     # ------------------------------------------------------------------ loop
     def execute(self, signals: _Signals):
         sim = self.sim
-        total = sim.total_steps
         if not self.resumed:
             self._sample()
             self._frame()
             self.checkpoint()
         t_start = wallclock.perf_counter()
         step_start = sim.step
-        while sim.step < total:
+        while sim.step < sim.total_steps:   # settling may end early and shorten the schedule
+            total = sim.total_steps
             seg_end = next(s.end for s in sim.schedule if sim.step < s.end)
             nxt = min(seg_end, total)
             for every in (self.every_sample, self.every_frame, self.every_checkpoint):
@@ -187,6 +190,7 @@ class Run:
                 self._frame()
             if sim.step % self.every_checkpoint == 0 and sim.step < total:
                 self.checkpoint()
+            self._flush_warnings()
             if self.progress:
                 el = wallclock.perf_counter() - t_start
                 self.progress(sim, (sim.step - step_start) / el if el > 0 else 0.0)
@@ -240,6 +244,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         if not resume:
             _atomic_text(run_dir / "config.toml", cfg.to_toml())
         run.open_writer()
+        run._flush_warnings()
         reporter.start(run)
         with _Signals() as sig:
             try:

@@ -41,12 +41,15 @@ def omegas(cfg) -> list[tuple[int, float]]:
     return [(BRANCH_UP, w) for w in up] + [(BRANCH_DOWN, w) for w in reversed(up[:-1])]
 
 
-def build_schedule(cfg) -> list[Segment]:
+def build_schedule(cfg, settle_steps: int | None = None) -> list[Segment]:
+    """The segments of a run. ``settle_steps``: the step at which settling ended (the bed came to
+    rest, ``schedule.settle_speed``); None while it has not, so that the settle segment runs to its
+    cap ``schedule.settle_time``."""
     dt = cfg["time.dt"]
     stages = omegas(cfg)
     segs = []
     t = 0
-    settle = int(round(cfg["schedule.settle_time"] / dt))
+    settle = int(round(cfg["schedule.settle_time"] / dt)) if settle_steps is None else int(settle_steps)
     if settle:
         segs.append(Segment(-1, BRANCH_RELAX, 0.0, t, settle))
         t += settle

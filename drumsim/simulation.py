@@ -17,17 +17,21 @@ import numpy as np
 
 from . import engine as E
 from .config import Config, load_config
-from .errors import InputError
+from .errors import BlowUp, InputError
 from .forces.beams import LINK_OUT_ROWS, LINK_X_ROWS, link_param_blocks
 from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
 from .integrate import corrector_coefficients
 from .observables import measure
 from .scenario import build
 from .schedule import build_schedule, segment_at, total_steps
-from .stability import stability_report
+from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, GRAVITY, self_weight_strain, stability_report
 
 PAIRS_PER_BODY = 48
 SETTLE_DRAG = 200.0   # 1/s: terminal speed g/c = 5 cm/s while the placed rows settle
+SETTLE_CHECK = 0.01   # s: how often settling asks whether the bed is at rest
+SETTLE_MIN = 0.05     # s: the shortest settling (the placed rows start at rest, in the air)
+HEALTH_EVERY = 0.01   # s: how often Simulation.run() checks the state for a blow-up
+SPEED_LIMIT_FACTOR = 10.0   # × the fastest flow the drum can drive: faster is a blow-up
 
 
 class _NeighbourBuffers:
@@ -61,11 +65,23 @@ class Simulation:
         self.cfg = cfg
         self.rng = np.random.default_rng(cfg["seed"])
         self.scenario = sc = build(cfg, self.rng)
-        self.schedule = build_schedule(cfg)
         self.dt = cfg["time.dt"]
+        # settling ends when the bed is at rest: the step it ended at (None: not yet, or fixed)
+        self.settle_steps = None
+        self.schedule = build_schedule(cfg)
         self.stability = stability_report(cfg, sc)
         if check_stability and not self.stability["stable"]:
             raise InputError(self.stability["message"])
+        self.bed_strain = self_weight_strain(cfg, sc)
+        self.warnings = []
+        if check_stability and self.bed_strain is not None:
+            est = self.bed_strain["strain"]
+            if est > cfg["run.max_bed_strain"]:
+                raise InputError(self.bed_strain["message"] + f", more than run.max_bed_strain = "
+                                 f"{cfg['run.max_bed_strain']:g}: " + BED_STRAIN_KEYS)
+            if est > BED_STRAIN_WARN:
+                self.warnings.append(self.bed_strain["message"] + f", more than {BED_STRAIN_WARN:g}: the "
+                                     f"grains will be visibly squashed; " + BED_STRAIN_KEYS)
         n = sc.n_bodies
         self.n = n
         nthreads = threads if threads else (cfg["run.threads"] or numba.config.NUMBA_NUM_THREADS)
@@ -105,7 +121,7 @@ class Simulation:
         self.prm[E.P_DT] = self.dt
         self.prm[E.P_Y] = cfg["contact.Y"]
         self.prm[E.P_GX] = 0.0
-        self.prm[E.P_GY] = -981.0
+        self.prm[E.P_GY] = -GRAVITY
         self.prm[E.P_SKIN] = skin
         self.prm[E.P_LO] = lo
         self.prm[E.P_CELL] = cell
@@ -237,10 +253,61 @@ class Simulation:
         if st != E.STATUS_OK:
             raise FloatingPointError("pair list overflow: overlaps have blown up")
 
-    def advance(self, nsteps: int) -> None:
-        """Advance nsteps steps at the Ω of the current segment (the caller keeps within it)."""
+    def _settling(self) -> bool:
+        """True while the first segment is a settle segment that ends when the bed is at rest."""
+        s0 = self.schedule[0]
+        return (self.settle_steps is None and self.cfg["schedule.settle_speed"] > 0.0 and s0.stage < 0
+                and s0.omega == 0.0 and self.step < s0.end)
+
+    def max_grain_speed(self) -> float:
+        """Largest speed of a grain's centre of mass (cm/s) at the current state."""
+        g = self.grain
+        sel = g >= 0
+        m = self.mass[sel]
+        gm = np.bincount(g[sel], weights=m)
+        vx = np.bincount(g[sel], weights=m * self.gear[1, sel, 0]) / gm
+        vy = np.bincount(g[sel], weights=m * self.gear[1, sel, 1]) / gm
+        return float(np.sqrt(vx * vx + vy * vy).max()) / self.dt if gm.size else 0.0
+
+    def end_settling(self, step: int) -> None:
+        """Settling ended at ``step``: the later segments start there (a checkpoint records it)."""
+        self.settle_steps = int(step)
+        self.schedule = build_schedule(self.cfg, settle_steps=self.settle_steps)
+
+    def advance(self, nsteps: int) -> int:
+        """Advance up to nsteps steps at the Ω of the current segment (the caller keeps within it);
+        returns the steps advanced. Fewer only when settling ends because the bed came to rest:
+        that is checked every SETTLE_CHECK s of simulated time, at the same steps whatever the
+        chunking, so that a resumed run decides identically."""
         if nsteps <= 0:
-            return
+            return 0
+        if self._settling():
+            every = max(1, int(round(SETTLE_CHECK / self.dt)))
+            first = max(every, int(round(SETTLE_MIN / self.dt)))
+            done = 0
+            while done < nsteps and self._settling():
+                nxt = min(self.step + nsteps - done, (self.step // every + 1) * every)
+                k = nxt - self.step
+                self._advance(k)
+                done += k
+                if (self.step % every == 0 and self.step >= first
+                        and self.max_grain_speed() < self.cfg["schedule.settle_speed"]):
+                    self.end_settling(self.step)
+                    return done
+            if self.settle_steps is None and self.step >= self.schedule[0].end:
+                # the cap: go on, but say so (a bed still moving may blow up once the drag is off)
+                self.settle_steps = self.schedule[0].end
+                self.warnings.append(
+                    f"settling reached schedule.settle_time = {self.cfg['schedule.settle_time']:g} s before the "
+                    f"bed came to rest (fastest grain {self.max_grain_speed():.3g} cm/s > schedule.settle_speed "
+                    f"= {self.cfg['schedule.settle_speed']:g} cm/s); raise schedule.settle_time")
+            if done < nsteps:
+                self._advance(nsteps - done)
+            return nsteps
+        self._advance(nsteps)
+        return nsteps
+
+    def _advance(self, nsteps: int) -> None:
         seg = segment_at(self.schedule, self.step)
         self.prm[E.P_OMEGA] = seg.omega
         self.prm[E.P_DRAG] = SETTLE_DRAG if (seg.stage < 0 and seg.omega == 0.0 and self.step < seg.end
@@ -264,13 +331,50 @@ class Simulation:
                                      f"{len(b.pairs)}): overlaps have blown up")
         self.step += nsteps
 
-    def run(self, steps: int) -> None:
-        """Advance ``steps`` steps along the schedule (Ω changes at stage boundaries), no files."""
-        end = self.step + steps
+    def run(self, steps: int | None = None, until: float | None = None) -> None:
+        """Advance ``steps`` steps, or to the simulated time ``until`` (s), along the schedule (Ω
+        changes at stage boundaries); no files. Past the schedule's end Ω holds its last value.
+
+        Every HEALTH_EVERY s of simulated time (and at the end) the state is checked as a run's
+        is: NaN, a grain outside the drum or faster than any flow in it can make it raise
+        ``drumsim.BlowUp``, and the simulation keeps the failing state for inspection."""
+        if (steps is None) == (until is None):
+            raise ValueError("run() takes steps or until, not both")
+        end = self.step + int(steps) if steps is not None else int(round(until / self.dt))
+        every = max(1, int(round(HEALTH_EVERY / self.dt)))
         while self.step < end:
             seg = segment_at(self.schedule, self.step)
             stop = end if seg is self.schedule[-1] and self.step >= seg.start else min(end, seg.end)
-            self.advance(stop - self.step)
+            stop = min(stop, (self.step // every + 1) * every)
+            try:
+                self.advance(stop - self.step)
+            except FloatingPointError as exc:
+                raise BlowUp(f"at t = {self.time:.5f} s (step {self.step}): {exc}") from None
+            if self.step % every == 0 or self.step >= end:
+                why = self.health()
+                if why:
+                    raise BlowUp(f"at t = {self.time:.5f} s (step {self.step}): {why}")
+
+    def health(self) -> str | None:
+        """Why the current state is not a physical one (NaN, a grain outside the drum, a grain
+        faster than SPEED_LIMIT_FACTOR × the fastest flow the drum can drive), or None."""
+        if not np.all(np.isfinite(self.gear[:2])):
+            return "NaN or infinity in the state"
+        sel = self.grain >= 0
+        r = np.hypot(self.gear[0, sel, 0], self.gear[0, sel, 1])
+        R = self.scenario.drum_radius
+        if r.size and r.max() > R:
+            return f"a grain left the drum (distance {r.max():.3f} cm > radius {R:g} cm)"
+        v = self.max_grain_speed()
+        if v > self.speed_limit:
+            return f"a grain moves at {v:.3g} cm/s (> {self.speed_limit:.3g} cm/s: the state has blown up)"
+        return None
+
+    @property
+    def speed_limit(self) -> float:
+        """cm/s: SPEED_LIMIT_FACTOR × (free fall across the drum + the ring's speed at Ω_max)."""
+        R = self.scenario.drum_radius
+        return SPEED_LIMIT_FACTOR * (math.sqrt(2.0 * GRAVITY * 2.0 * R) + self.cfg["schedule.omega_max"] * R)
 
     def measure(self):
         """Observables of the current state: dict name → value (DESIGN §4), and the largest distance
@@ -293,19 +397,27 @@ class Simulation:
         }
         return vals, rmax
 
+    def link_strain(self):
+        """The grains' link strain at the current state (:class:`drumsim.analysis.strain.BedStrain`)."""
+        from .analysis.strain import BedStrain
+        return BedStrain().compute(self.gear[0, :, :2], self.link_ij, self.link_par[:, 5], self.grain)
+
     # ---------------------------------------------------------------- checkpoint support
     def checkpoint_arrays(self) -> dict:
         return {"gear": self.gear, "clock": self.clock, "nl_ref": self.nb.nl_ref,
                 "nl_int": self.nb.nl_int}
 
-    def restore(self, arrays: dict, step: int):
-        """Restore the state written by ``checkpoint_arrays`` at ``step``: the pair list is rebuilt
-        from the stored build positions, hence identical to the one the stopped run had."""
+    def restore(self, arrays: dict, step: int, settle_steps: int | None = None):
+        """Restore the state written by ``checkpoint_arrays`` at ``step`` (and the step settling
+        ended at, if it has): the pair list is rebuilt from the stored build positions, hence
+        identical to the one the stopped run had."""
         if arrays["gear"].shape != self.gear.shape:
             raise InputError("checkpoint does not match the configuration (body count differs)")
         self.gear[:] = arrays["gear"]
         self.clock[:] = arrays["clock"]
         self.step = int(step)
+        if settle_steps is not None and settle_steps >= 0:
+            self.end_settling(settle_steps)
         b = self.nb
         b.nl_ref[:] = arrays["nl_ref"]
         b.nl_int[:] = arrays["nl_int"]

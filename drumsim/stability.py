@@ -21,6 +21,8 @@ import numpy as np
 
 from .forces.beams import link_force
 
+GRAVITY = 981.0   # cm/s²
+
 
 def _link_jacobian(bodies_pos, mass, inertia, links, pars, free):
     """Stiffness K = −∂F/∂q and damping C = −∂F/∂q̇ [3F, 3F] of the links about the rest state, by
@@ -138,6 +140,30 @@ def _reference_grain(cfg, P):
     return pos, mass, inertia, np.array(links), np.array(pars)
 
 
+def floor_sig(x: float, digits: int = 2) -> float:
+    """x rounded down to ``digits`` significant digits (a resolved δt that reads well and never
+    exceeds what was asked)."""
+    if not x > 0:
+        return x
+    e = math.floor(math.log10(x)) - digits + 1
+    return float(f"{math.floor(x / 10.0 ** e + 1e-9)}e{e}")
+
+
+def auto_dt(cfg) -> float:
+    """``time.dt = "auto"``: ``time.dt_safety`` × the largest stable δt of this scenario (s), rounded
+    down to 2 significant digits. The same analysis as the check before the first step
+    (``stability_report``), on the scenario the run will build."""
+    from .config import Config
+    from .scenario import build
+
+    flat = cfg.flat()
+    flat["time.dt"] = 1e-6   # a placeholder: the bisection starts from it and doubles
+    probe = Config(flat, cfg.source)
+    sc = build(probe, np.random.default_rng(cfg["seed"]))
+    rep = stability_report(probe, sc)
+    return floor_sig(cfg["time.dt_safety"] * rep["dt_max"], 2)
+
+
 def stability_report(cfg, sc) -> dict:
     """Stability of δt for this scenario: ω_max (1/s), ω_max·δt, the largest stable δt (s), whether
     δt is stable, and the refusal message."""
@@ -179,3 +205,50 @@ def stability_report(cfg, sc) -> dict:
            + (" or raise grains.density" if which in ("grain beams", "contact", "wall element") else ""))
     return {"omega_max": wmax, "omega_dt": wmax * dt, "dt_max": dt_max[which], "stable": stable,
             "message": msg, "omegas": omegas, "dt_max_parts": dt_max, "limited_by": which}
+
+
+# --------------------------------------------------------------------------------------------
+# self-weight compression of the bed (docs/FIDELITY.md)
+
+BED_STRAIN_WARN = 0.05
+BED_STRAIN_KEYS = ("lower grains.density, or grains.fill or drum.diameter (the bed's depth), or raise "
+                   "beams.E or beams.per_link (the links' stiffness)")
+
+
+def segment_depth(area: float, radius: float) -> float:
+    """Depth h (cm) of the circular segment of area ``area`` (cm²) in a circle of ``radius`` (cm)."""
+    full = math.pi * radius * radius
+    if area >= full:
+        return 2.0 * radius
+    lo, hi = 0.0, 2.0 * radius
+    for _ in range(80):
+        h = 0.5 * (lo + hi)
+        d = radius - h
+        a = radius * radius * math.acos(max(-1.0, min(1.0, d / radius))) - d * math.sqrt(max(0.0, 2 * radius * h - h * h))
+        lo, hi = (h, hi) if a < area else (lo, h)
+    return 0.5 * (lo + hi)
+
+
+def self_weight_strain(cfg, sc) -> dict | None:
+    """Estimated compression (L0 − L)/L0 of the links of the deepest grains under the bed's weight,
+    for the squares model (None for the others).
+
+    A grain at depth h under a bed of solid fraction φ carries the pressure p = φ·ρ·g·h (dyn/cm in
+    2D); its top triangle, pushed in by p·P, hangs on two links at 45°, each compressed by p·P/√2;
+    a link of n_b beams has axial stiffness n_b·E and rest length L0 = P·√2/3, so the strain is
+    3·φ·ρ·g·h/(2·n_b·E), independent of P. h is the depth of the settled bed (a circular segment of
+    the bed's area in the space inside the wall)."""
+    if cfg["grains.shape"] != "squares":
+        return None
+    from .scenario import bed_radius
+
+    rb = bed_radius(cfg)
+    phi = cfg["grains.packing"]
+    solid = float(np.sum(sc.grain_sizes ** 2))
+    h = segment_depth(solid / phi, rb)
+    stiff = cfg["beams.per_link"] * cfg["beams.E"]
+    strain = 3.0 * phi * cfg["grains.density"] * GRAVITY * h / (2.0 * stiff)
+    msg = (f"the bed's own weight would compress its bottom grain links by about {100 * strain:.0f} % "
+           f"(3·φ·ρ·g·h/(2·n_b·E) with grains.density = {cfg['grains.density']:g} g/cm², bed depth "
+           f"h = {h:.2f} cm, n_b·E = {stiff:g} dyn/cm)")
+    return {"strain": strain, "depth": h, "message": msg}

@@ -99,6 +99,53 @@ class FlowFluctuation:
         return self
 
 
+def sigma_flow_windowed(time, flow, window: float) -> float:
+    """σ_flow (Eq. 21) of a flow series averaged over consecutive windows of ``window`` s.
+
+    ``time [S]`` s, ``flow [S]`` (any unit). The series is cut into whole windows from its first
+    sample (a last partial window is dropped); σ is std/mean of the window means. ``window = 0``
+    is the instantaneous σ_flow. NaN with fewer than two windows or a mean ≤ 0."""
+    t = np.asarray(time, dtype=float).ravel()
+    f = np.asarray(flow, dtype=float).ravel()
+    ok = np.isfinite(t) & np.isfinite(f)
+    t, f = t[ok], f[ok]
+    if window <= 0.0:
+        return sigma_flow(f)
+    if t.size == 0:
+        return math.nan
+    k = np.floor((t - t[0]) / window + 1e-9).astype(np.int64)
+    n = int(np.floor((t[-1] - t[0]) / window + 1e-9))   # whole windows only
+    keep = k < n
+    if n < 2 or not keep.any():
+        return math.nan
+    cnt = np.bincount(k[keep], minlength=n)
+    sums = np.bincount(k[keep], weights=f[keep], minlength=n)
+    means = sums[cnt > 0] / cnt[cnt > 0]
+    return sigma_flow(means) if means.size >= 2 else math.nan
+
+
+def midline_flux(position, velocity, mass, width: float, x0: float = 0.0):
+    """Mass flux across the vertical line x = x0 (the drum's midline), per frame.
+
+    ``position``, ``velocity`` [F, G, 2] (cm, cm/s) of the grains' centres of mass, ``mass`` [G] g
+    (areal mass × 1 cm of depth), ``width`` cm. A strip estimator: the grains whose centre lies in
+    |x − x0| < width/2 carry the flux J = Σ m·v_x / width across the line (g/s). Returns
+    ``(J_pos [F], J_neg [F])``: the part carried in +x (the surface flow downhill, for the
+    clockwise drum) and the magnitude of the part carried in −x (the bed rising with the wall).
+    In steady flow J_pos and J_neg agree on average, and J_pos is the surface flow alone: unlike
+    f→ (Σ m·v_x of all grains moving in +x, DESIGN §2) it has no contribution from the bulk."""
+    pos = np.asarray(position, dtype=float)
+    vel = np.asarray(velocity, dtype=float)
+    m = np.asarray(mass, dtype=float)
+    if not width > 0:
+        raise ValueError(f"midline_flux: width = {width}: must be > 0")
+    inside = np.abs(pos[..., 0] - x0) < 0.5 * width
+    mv = m[None, :] * vel[..., 0] * inside
+    jp = np.where(mv > 0.0, mv, 0.0).sum(axis=1) / width
+    jn = -np.where(mv < 0.0, mv, 0.0).sum(axis=1) / width
+    return jp, jn
+
+
 # --------------------------------------------------------------------------------------------
 # θ from the centre of mass
 

@@ -24,6 +24,9 @@ from .measures import (
     MassBalance,
     SurfaceSeries,
     ThetaOmegaFit,
+    midline_flux,
+    sigma_flow,
+    sigma_flow_windowed,
     theta_from_com,
 )
 from .reader import RunData
@@ -39,8 +42,13 @@ STAGE_FIELDS = (
     "theta_com_deg", "theta_com_std_deg", "theta_fit_deg", "theta_fit_std_deg", "v_surf_mean",
     "v_surf_std", "n_avalanches", "f_cum_max", "flow_expected", "flow_expected_grains",
     "mass_balance", "mass_balance_neg", "mass_balance_grains", "fill_com", "overlap_max",
-    "overlap_mean",
+    "overlap_mean", "sigma_flow_window", "sigma_flow_mid", "flux_mid_pos_mean", "flux_mid_neg_mean",
 )
+
+# σ_flow of f→ averaged over windows of this length (s), beside the instantaneous one
+FLOW_WINDOW = 0.1
+# the midline strip of the flux across x = 0 is this many grain sizes wide
+MIDLINE_WIDTH = 2.0
 
 
 # ------------------------------------------------------------------------------------------
@@ -243,6 +251,11 @@ class RunAnalysis:
     def _stage(self, run, st: Stage, t, fp, fn, M) -> StageResult:
         idx, fr = st.samples, st.frames
         flow = FlowFluctuation().compute(fp[idx])
+        if fr.size:
+            jp, jn = midline_flux(self.grain_pos[fr], self.grain_vel[fr], run.grain_mass,
+                                  MIDLINE_WIDTH * self.grain_size)
+        else:
+            jp = jn = np.zeros(0)
         aval = AvalancheImpulses().compute(t[idx], fp[idx], fn[idx])
         if self.theta_samples is not None:
             theta = self.theta_samples[idx]
@@ -278,6 +291,8 @@ class RunAnalysis:
             mass_balance_grains=mass.ratio_grains, fill_com=mass.fill,
             overlap_max=float(np.nanmax(ov_max[idx])) if ov_max is not None and idx.size else math.nan,
             overlap_mean=_nanmean(ov_mean[idx]) if ov_mean is not None else math.nan,
+            sigma_flow_window=sigma_flow_windowed(t[idx], fp[idx], FLOW_WINDOW),
+            sigma_flow_mid=sigma_flow(jp), flux_mid_pos_mean=_nanmean(jp), flux_mid_neg_mean=_nanmean(jn),
         )
         return StageResult(st, values, flow, aval, mass, ts, theta, fr)
 
@@ -336,6 +351,9 @@ class RunAnalysis:
                             f"{self.depth:g} grain sizes below their column top"),
                 "omega_cr": (f"smallest stage Omega of the branch from which sigma_flow <= "
                              f"{self.threshold:g} at every higher Omega of the branch"),
+                "sigma_flow_window": f"sigma_flow of flow_pos averaged over windows of {FLOW_WINDOW:g} s",
+                "sigma_flow_mid": ("sigma_flow of the mass flux in +x across the midline x = 0 (g/s), grains "
+                                   f"in a strip {MIDLINE_WIDTH:g} grain sizes wide, per frame"),
                 "mass_balance": ("mean flow_pos / (Omega * (M/A_seg) * integral over the bed below "
                                  "y=0 of |y| dA), bed = circular segment matching the COM"),
             },
