@@ -32,8 +32,10 @@ RHO = 12.0
 G = 981.0
 
 # Ω = 0 throughout, no settling drag: a still ring for hand-made scenarios
+# (material and step pinned: retuning the shipped configs must not move these tests)
 STILL = {"schedule.omega_min": 0.0, "schedule.omega_max": 0.0, "schedule.branches": "up",
-         "schedule.settle_time": 0.0, "schedule.relax_time": 0.0, "schedule.stage_time": 100.0}
+         "schedule.settle_time": 0.0, "schedule.relax_time": 0.0, "schedule.stage_time": 100.0,
+         "time.dt": 2e-5}
 
 
 # ------------------------------------------------------------------------------------------ helpers
@@ -415,7 +417,8 @@ def test_compound_grain_stays_rigid_in_flight_and_on_impact(monkeypatch):
 # ------------------------------------------------------------------------------------------ piles
 SMALL = {"drum.diameter": 2.0, "drum.wall_elements": 40, "grains.fill": 0.35,
          "schedule.omega_min": 1.3, "schedule.omega_max": 1.3, "schedule.branches": "up",
-         "schedule.settle_time": 0.15, "schedule.relax_time": 0.0, "schedule.stage_time": 1.0}
+         "schedule.settle_time": 0.15, "schedule.settle_speed": 0.0, "schedule.relax_time": 0.0,
+         "schedule.stage_time": 1.0, "grains.density": 25.0, "time.dt": 2e-5}
 
 
 @pytest.mark.parametrize("shape", ["disks", "compound"])

@@ -11,6 +11,7 @@ from conftest import FREE, TINY, free_sim, grain_layout, kinetic_energy, links_e
 from drumsim import engine as E
 from drumsim.forces.beams import link_force
 from drumsim.forces.contacts import contact_force
+from drumsim.errors import BlowUp
 from drumsim.simulation import Simulation
 
 G = -981.0
@@ -118,7 +119,7 @@ def test_forces_of_the_tiny_pile_with_gravity_and_wall():
     """The tiny drum after its rows landed, gravity on, ring turning: forces() equals the
     independent assembly; all bodies together (driven wall bodies report their force too) feel
     Σ m·g and Σ r × m·g."""
-    sim = Simulation.from_config(TINY, threads=1)
+    sim = Simulation.from_config(TINY, overrides={"grains.density": 25.0}, threads=1)   # pinned
     while sim.measure()[0]["n_contacts"] < 5:
         sim.run(50)
         assert sim.step < 20000
@@ -135,7 +136,7 @@ def test_forces_of_the_tiny_pile_with_gravity_and_wall():
     tq = np.sum(T + r[:, 0] * F[:, 1] - r[:, 1] * F[:, 0])
     assert tq == pytest.approx(np.sum(r[:, 0] * m * G), abs=1e-11 * np.sum(np.abs(F)) * 2)
     # and gravity alone, without contacts, at the placement: F = m·g on every body
-    sim2 = Simulation.from_config(TINY, threads=1)
+    sim2 = Simulation.from_config(TINY, overrides={"grains.density": 25.0}, threads=1)
     F2, T2 = sim2.forces()
     assert np.allclose(F2[:, 1], m * G, rtol=1e-9, atol=1e-6) and np.abs(F2[:, 0]).max() < 1e-6
 
@@ -219,7 +220,11 @@ def test_stability_guard_matches_actual_runs():
         ang[:4] = a4 + rng.uniform(-0.01, 0.01, 4)
         sim.set_state(position=pos, angle=ang)
         e0 = links_energy(sim.state.position, sim.state.angle, sim.link_ij, sim.link_par)
-        sim.run(2000)
+        try:
+            sim.run(2000)
+        except BlowUp:          # run() stopped the growing run: as good as any energy above 1e3
+            out[f] = math.inf
+            continue
         st = sim.state
         out[f] = (kinetic_energy(sim) + links_energy(st.position, st.angle, sim.link_ij, sim.link_par)) / e0
     assert out[0.95] < 1e-3 and out[1.1] > 1e3, out
