@@ -114,7 +114,7 @@ SCHEMA: dict[str, Any] = {
         "threads": Key(1, "int", lo=0, hi=1024, doc="Numba threads (1: the serial path); 0 = all cores"),
         "skin": Key(0.2, "float", positive=True, hi=2.0, doc="Verlet skin over size_min"),
         "max_overlap": Key(0.5, "float", positive=True, doc="overlap depth / size that counts as a blow-up"),
-        "max_bed_strain": Key(0.15, "float", positive=True,
+        "max_bed_strain": Key(0.2, "float", positive=True,
                               doc="largest estimated self-weight compression of the bottom grain links "
                                   "accepted before the run starts (warning above 0.05; docs/FIDELITY.md)"),
     },
