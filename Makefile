@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 .DELETE_ON_ERROR:
 
 help:
-	@echo "make run | test | bench | paper | paper-quick | compare | sweep SWEEP=... | clean"
+	@echo "make run | test | bench | paper | paper-quick | compare | fidelity | large | paper-dt | sweep SWEEP=... | clean"
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -58,3 +58,4 @@ clean:
 
 include mk/sweep.mk
 include mk/compare.mk
+include mk/fidelity.mk

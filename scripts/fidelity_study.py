@@ -90,6 +90,9 @@ def measure_run(run_dir: Path) -> dict:
              "theta_com_1": math.degrees(_mean(th_all[half[0]])),
              "theta_com_2": math.degrees(_mean(th_all[half[1]])),
              "theta_com_std_2": math.degrees(float(np.nanstd(th_all[half[1]]))),
+             # the swing of the surface: avalanches start near the top and stop near the bottom
+             "theta_p05": math.degrees(float(np.nanpercentile(th_all[idx], 5))),
+             "theta_p95": math.degrees(float(np.nanpercentile(th_all[idx], 95))),
              "theta_fit_1": math.degrees(_mean(an.surface.theta[fhalf[0]])),
              "theta_fit_2": math.degrees(_mean(an.surface.theta[fhalf[1]])),
              "sigma_mid": sigma_flow(jp), "mid_balance": _mean(jp) / _mean(jn) if _mean(jn) > 0 else math.nan,
@@ -162,8 +165,8 @@ def tables(points, keys) -> tuple[str, dict]:
               "θ over the first and the second half of each stage; σ_flow of f→ instantaneous and averaged "
               "over 0.1 s and 0.5 s windows, and of the flux across the midline (per frame).", "",
               f"| {head} | Ω (1/s) | θ_COM 1st half | θ_COM 2nd half | θ_fit 2nd half | σ_flow | σ (0.1 s) | "
-              "σ (0.5 s) | σ midline | midline J→/J← | f_cum max |",
-              "|" + "---:|" * (len(keys) + 10)]
+              "σ (0.5 s) | σ midline | midline J→/J← | f_cum max | θ_COM 5–95 % |",
+              "|" + "---:|" * (len(keys) + 11)]
     for k, ps in sorted(groups.items()):
         row = " | ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in k)
         n_st = min(len(p["stages"]) for p in ps)
@@ -174,7 +177,8 @@ def tables(points, keys) -> tuple[str, dict]:
                          f"{fmt(*a(lambda s: s['theta_com_2'])[:2], '.1f')} | {fmt(*a(lambda s: s['theta_fit_2'])[:2], '.1f')} | "
                          f"{fmt(*a(lambda s: s['sigma_0'])[:2])} | {fmt(*a(lambda s: s['sigma_0.1'])[:2])} | "
                          f"{fmt(*a(lambda s: s['sigma_0.5'])[:2])} | {fmt(*a(lambda s: s['sigma_mid'])[:2])} | "
-                         f"{fmt(*a(lambda s: s['mid_balance'])[:2])} | {fmt(*a(lambda s: s['f_cum_max'])[:2], '.1f')} |")
+                         f"{fmt(*a(lambda s: s['mid_balance'])[:2])} | {fmt(*a(lambda s: s['f_cum_max'])[:2], '.1f')} | "
+                         f"{a(lambda s: s['theta_p05'])[0]:.0f}–{a(lambda s: s['theta_p95'])[0]:.0f} |")
     lines += ["", "## θ_c (Eq. 23 fit over the stages' second halves; mean ± standard error over seeds)", "",
               f"| {head} | seeds | θ_c by COM (°) | θ_c by surface fit (°) |", "|" + "---:|" * (len(keys) + 3)]
     for k, ps in sorted(groups.items()):

@@ -453,7 +453,7 @@ def place_grain(pos, ang, vel, angv, first, P, centre, phi, v):
         angv[first + k] = 0.0
 
 
-def run_collision(sim, max_steps=20000):
+def run_collision(sim, max_steps=100000):
     """Advance step by step until the bodies have touched and no longer touch; peak depth/size."""
     peak, touched, nstep_contact = 0.0, False, 0
     for _ in range(max_steps):
@@ -468,8 +468,8 @@ def run_collision(sim, max_steps=20000):
     return peak, nstep_contact, False
 
 
-def grain_grain(rho, P, v, offset=0.0):
-    sim = free_grain_sim(rho, DT, n_grains=2, size=P)
+def grain_grain(rho, P, v, offset=0.0, dt=DT):
+    sim = free_grain_sim(rho, dt, n_grains=2, size=P)
     st = sim.state
     pos, ang, vel, angv = st.position, st.angle, st.velocity, st.angular_velocity
     gap = 0.05 * P
@@ -482,10 +482,10 @@ def grain_grain(rho, P, v, offset=0.0):
     return {"e": float(np.hypot(*rel)) / v, "e_x": float(rel[0]) / v, "peak": peak, "steps": nc, "done": done}
 
 
-def grain_wall(rho, P, v, aim):
+def grain_wall(rho, P, v, aim, dt=DT):
     """Grain shot radially at the wall, face on, at an element's inner apex ('apex') or midway
     between two elements ('gap'), drum at rest."""
-    sim = free_grain_sim(rho, DT, n_grains=1, size=P)
+    sim = free_grain_sim(rho, dt, n_grains=1, size=P)
     nw = sim.cfg["drum.wall_elements"]
     h = sim.cfg["drum.wall_size"] / math.sqrt(2.0)
     R = sim.cfg["drum.diameter"] / 2.0
@@ -500,6 +500,42 @@ def grain_wall(rho, P, v, aim):
     _, vg = grain_com(sim, 0)
     vr = float(vg @ er)
     return {"e": float(np.hypot(*vg)) / v, "e_n": -vr / v, "peak": peak, "steps": nc, "done": done}
+
+
+def auto_dt(rho):
+    """The step that ``time.dt = "auto"`` gives configs/paper.toml at density ρ (s)."""
+    return load_config(PAPER, {"grains.density": float(rho), "time.dt": "auto"})["time.dt"]
+
+
+def section_restitution(densities):
+    """Effective restitution against the density, each at its own "auto" step: grain–grain head on
+    (P = 0.15 cm, 10 cm/s) and grain–wall (10 cm/s, at an element's apex and at a joint)."""
+    out = ["## 4b. Restitution against the density", "",
+           "Each density at its own `time.dt = \"auto\"` step; collisions as in section 4 (gravity off, drum "
+           "at rest). Grain–grain: two grains of P = 0.15 cm head on at 10 cm/s (e = relative speed after / "
+           "before); grain–wall: one grain of P = 0.15 cm shot radially at 10 cm/s (e_n = radial rebound / "
+           "approach), at an element's apex and at a joint.", "",
+           "δt_max: the largest stable step of configs/paper.toml at that density (`stability_report`, the "
+           "part named limits it); the auto step is 0.6 of it rounded down to 2 digits; the self-weight "
+           "estimate 3φρgh/(2n_bE) is for the half-filled 4 cm drum (`stability.self_weight_strain`).", "",
+           "| ρ (g/cm²) | δt_max (s) | limited by | auto δt (s) | self-weight estimate | e grain–grain | "
+           "e_x grain–grain | peak overlap/size | e_n wall, apex | e_n wall, joint | contact steps (grain–grain) |",
+           "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for rho in densities:
+        dt = auto_dt(rho)
+        cfg = load_config(PAPER, {"grains.density": float(rho), "time.dt": dt})
+        sc = build(cfg, np.random.default_rng(cfg["seed"]))
+        rep = S.stability_report(cfg, sc)
+        est = S.self_weight_strain(cfg, sc)["strain"]
+        gg = grain_grain(rho, 0.15, 10.0, dt=dt)
+        wa = grain_wall(rho, 0.15, 10.0, "apex", dt=dt)
+        wj = grain_wall(rho, 0.15, 10.0, "gap", dt=dt)
+        out.append(f"| {rho:g} | {rep['dt_max']:.3e} | {rep['limited_by']} | {dt:g} | {100 * est:.1f} % | "
+                   f"{gg['e']:.3f} | {gg['e_x']:.3f} | {gg['peak']:.4f} | {wa['e_n']:.3f} | "
+                   f"{wj['e_n']:.3f} | {gg['steps']}{'' if gg['done'] else ' (no separation)'} |")
+        log(f"  restitution ρ={rho}: gg {gg['e']:.3f}, wall {wa['e_n']:.3f}/{wj['e_n']:.3f}")
+    out.append("")
+    return out
 
 
 def section_collisions(rho, quick):
@@ -690,6 +726,8 @@ def main(argv=None):
     ap.add_argument("--bed-densities", type=float, nargs="*", default=None,
                     help="densities of the settled bed (default 12 25; --quick: 12)")
     ap.add_argument("--skip", nargs="*", default=[], choices=["gear", "density", "free", "collisions", "bed"])
+    ap.add_argument("--restitution", type=float, nargs="*", default=None,
+                    help="densities for the restitution table (each at its own auto δt); default none")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     q = args.quick
@@ -727,6 +765,10 @@ def main(argv=None):
         t = time.perf_counter()
         o, _ = section_collisions(12.0, q)
         sections.append((o, time.perf_counter() - t))
+    if args.restitution:
+        log("4b. restitution against the density ...")
+        t = time.perf_counter()
+        sections.append((section_restitution(args.restitution), time.perf_counter() - t))
     if "bed" not in args.skip and bed:
         log("5. settled bed ...")
         t = time.perf_counter()
