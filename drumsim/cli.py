@@ -47,7 +47,8 @@ def main():
 @click.option("--resume", is_flag=True, help="continue the run in the run directory from its checkpoint")
 @click.option("--quiet", is_flag=True, help="no progress and no summary")
 @click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Numba threads (default run.threads, 1)")
-def run(config, run_dir, sets, resume, quiet, threads):
+@click.option("--overwrite", is_flag=True, help="replace the drumsim output already in the run directory")
+def run(config, run_dir, sets, resume, quiet, threads, overwrite):
     """Run a scenario (no CONFIG: the built-in demo) into a run directory."""
     from .config import parse_set
     from .runner import execute_run
@@ -56,7 +57,8 @@ def run(config, run_dir, sets, resume, quiet, threads):
     if run_dir is None:
         from pathlib import Path
         run_dir = str(Path("runs") / (Path(config).stem if config else "demo"))
-    return execute_run(config, run_dir, overrides, resume=resume, quiet=quiet, threads=threads)
+    return execute_run(config, run_dir, overrides, resume=resume, quiet=quiet, threads=threads,
+                       overwrite=overwrite)
 
 
 @main.command()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -22,6 +23,8 @@ import numpy as np
 from . import __version__
 from .config import Config, config_from_text, load_config
 from .errors import EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Interrupted, RunFailed
+from .io.rundir import (OUTPUTS, RunLock, ensure_space, existing_outputs, fault, remove_leftovers,
+                        remove_outputs)
 from .observables import NAMES, SHAPES, UNITS
 
 CHECKPOINT = "checkpoint.h5"
@@ -84,13 +87,17 @@ class Run:
                                  f"{run_dir / 'config.toml'}")
             # the one-thread and the parallel kernels sum forces in different orders: keep the one
             # the run started with, so that the resumed run stays bit-identical
-            parallel = bool(attrs["parallel"])
+            if not isinstance(attrs.get("parallel"), bool):
+                raise InputError(f"{run_dir / CHECKPOINT}: attribute 'parallel' = {attrs.get('parallel')!r}; "
+                                 f"allowed true or false")
+            parallel = attrs["parallel"]
             ck = (arrays, attrs)
         self.sim = Simulation(cfg, threads=threads, parallel=parallel)
         self.n_segments = 0
         self.done_already = False
         if ck is not None:
             arrays, attrs = ck
+            self.sim.validate_checkpoint(arrays, attrs, where=str(run_dir / CHECKPOINT))
             self.sim.restore(arrays, int(attrs["step"]), int(attrs.get("settle_steps", -1)))
             self.n_segments = int(attrs["n_segments"])
             self.done_already = bool(attrs["done"])
@@ -127,6 +134,7 @@ class Run:
 
     def checkpoint(self, done=False):
         self._check_health()   # a bad state never replaces the last good checkpoint
+        ensure_space(self.dir, self.writer.pending_bytes() + self.sim.gear.nbytes * 2, "a checkpoint")
         self.n_segments = self.writer.commit()
         self._write_state(self.dir / CHECKPOINT, done=done)
 
@@ -198,49 +206,141 @@ class Run:
                 self.checkpoint()
                 raise Interrupted(f"{signals.caught}: checkpoint written at t = {sim.time:.4f} s "
                                   f"(step {sim.step}); continue with --resume")
+        # "done" is recorded with every segment committed; a kill during the consolidation that
+        # follows leaves a run that --resume finishes (finish_consolidation)
         self.checkpoint(done=True)
+        fault("final:checkpoint")
         self.writer.finalize()
         self.wall_seconds = wallclock.perf_counter() - t_start
         self.steps_run = sim.step - step_start
 
 
-def prepare(config_path, run_dir, overrides: dict, resume: bool) -> tuple[Config, Path]:
+def _check_run_dir(run_dir: Path):
+    """-o must be a directory or creatable as one (no regular file on the way, not /proc or /sys)."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError(f"-o {run_dir}: exists and is not a directory")
+    resolved = run_dir.resolve()
+    if resolved.parts[1:2] in (("proc",), ("sys",), ("dev",)):
+        raise InputError(f"-o {run_dir}: a run directory cannot live under /{resolved.parts[1]}")
+    for parent in [resolved, *resolved.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"-o {run_dir}: {parent} is a file, not a directory")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise InputError(f"-o {run_dir}: {parent} is not writable")
+            break
+
+
+def read_run_config(run_dir: Path) -> Config:
+    """The resolved config.toml of a run directory, validated (exit 2 and one line when it is not)."""
+    cfile = run_dir / "config.toml"
+    try:
+        text = cfile.read_text(encoding="utf-8")
+        return config_from_text(text)
+    except InputError as exc:
+        raise InputError(f"{cfile}: {exc}") from None
+    except (UnicodeDecodeError, ValueError) as exc:   # tomllib.TOMLDecodeError is a ValueError
+        raise InputError(f"{cfile} is not a valid drumsim config ({str(exc).splitlines()[0]})") from None
+    except OSError as exc:
+        raise InputError(f"{cfile}: unreadable ({exc.strerror})") from None
+
+
+def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool = False) -> tuple[Config, Path]:
     """Validate everything that can be validated before any file is written."""
     run_dir = Path(run_dir)
+    _check_run_dir(run_dir)
     if resume:
+        if overwrite:
+            raise InputError("--resume and --overwrite exclude each other")
         cfile = run_dir / "config.toml"
         if not (run_dir / CHECKPOINT).is_file() or not cfile.is_file():
             raise InputError(f"--resume: {run_dir} holds no run to resume (needs config.toml and {CHECKPOINT})")
-        cfg = config_from_text(cfile.read_text(encoding="utf-8"))
-        if overrides:
+        cfg = read_run_config(run_dir)
+        if config_path is not None:
+            asked = load_config(config_path, overrides)
+            if asked.to_toml() != cfg.to_toml():
+                diff = sorted(k for k, v in asked.flat().items() if cfg.flat().get(k) != v)
+                raise InputError(f"--resume: {config_path} differs from the config.toml of {run_dir} "
+                                 f"({', '.join(diff[:4])}{', …' if len(diff) > 4 else ''}); a resumed run keeps "
+                                 f"its config.toml")
+        elif overrides:
             if cfg.with_overrides(overrides).to_toml() != cfg.to_toml():
                 raise InputError(f"--resume: --set changes the configuration of {run_dir}; a resumed run "
                                  f"keeps its config.toml")
         return cfg, run_dir
     cfg = load_config(config_path, overrides)
-    if (run_dir / CHECKPOINT).exists():
-        raise InputError(f"run directory {run_dir} already holds a run; use --resume or another -o")
-    if run_dir.exists() and not run_dir.is_dir():
-        raise InputError(f"-o {run_dir}: exists and is not a directory")
+    present = existing_outputs(run_dir)
+    if present and not overwrite:
+        raise InputError(f"run directory {run_dir} already holds drumsim output ({', '.join(present[:4])}); "
+                         f"use --resume to continue it, --overwrite to replace it, or another -o")
     return cfg, run_dir
 
 
+def finish_consolidation(run: "Run") -> str | None:
+    """A run whose checkpoint says done but whose trajectory.h5 still points into segments/ (a kill
+    or a crash during the last write): consolidate it now. Returns what was done, or None."""
+    from .io.h5md import SEGMENTS, TrajectoryWriter
+
+    d = run.dir
+    writer_probe = run.dir / "trajectory.h5"
+    import h5py
+    final = False
+    try:
+        with h5py.File(writer_probe, "r") as f:
+            final = f.attrs.get("drumsim_layout") == "final"
+    except OSError:
+        final = False
+    if not final:
+        run.open_writer()
+        run.writer.finalize()
+        return f"finished the consolidation of {writer_probe}"
+    if (d / SEGMENTS).is_dir():
+        import shutil
+        shutil.rmtree(d / SEGMENTS)
+        return f"removed the segments left beside the consolidated {writer_probe}"
+    return None
+
+
 def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False, threads=None,
-                console=None) -> int:
+                console=None, overwrite=False) -> int:
     """Run a scenario into ``run_dir``; returns the exit code (0 done, 1 failed, 2 bad input,
-    75 interrupted). Messages go to stderr (errors) and to the console (progress, summary)."""
+    75 interrupted). Messages go to stderr (errors) and to the console (progress, summary).
+
+    The run directory is locked for the whole run (one writer, io/rundir.RunLock); ``overwrite``
+    removes a previous run's outputs first (after the lock is taken)."""
     from .progress import Reporter
 
     overrides = overrides or {}
     reporter = None
+    lock = None
     try:
-        cfg, run_dir = prepare(config_path, run_dir, overrides, resume)
+        cfg, run_dir = prepare(config_path, run_dir, overrides, resume, overwrite)
         reporter = Reporter(quiet=quiet, console=console)
-        run = Run(cfg, run_dir, resume, threads, reporter.update)
+        run = Run(cfg, run_dir, resume, threads, reporter.update)   # reads only: nothing written yet
+        created = not run_dir.exists()
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"-o {run_dir}: cannot create the run directory ({exc.strerror})") from None
+        try:
+            lock = RunLock(run_dir).acquire()
+        except InputError:
+            if created:
+                shutil.rmtree(run_dir, ignore_errors=True)
+            raise
+        if lock.took_over:
+            print(f"warning: {run_dir}: took over the lock left by {lock.took_over}, which is no longer "
+                  f"running", file=sys.stderr)
+        if resume:
+            remove_leftovers(run_dir)
+        elif overwrite:
+            remove_outputs(run_dir)
+        elif existing_outputs(run_dir):      # written between prepare and the lock
+            raise InputError(f"run directory {run_dir} already holds drumsim output; use --overwrite")
         if run.done_already:
-            reporter.message(f"{run_dir} is already complete")
+            did = finish_consolidation(run)
+            reporter.message(f"{run_dir} is already complete" + (f"; {did}" if did else ""))
             return EXIT_OK
-        run_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
             _atomic_text(run_dir / "config.toml", cfg.to_toml())
         run.open_writer()
@@ -253,6 +353,11 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
                 reporter.stop()
         reporter.summary(run)
         return EXIT_OK
+    except OSError as exc:
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"error: writing the run failed{where}: {exc.strerror or exc}; the last checkpoint is kept",
+              file=sys.stderr)
+        return EXIT_FAILED
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -262,3 +367,6 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
     except Interrupted as exc:
         print(f"interrupted: {exc}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if lock is not None:
+            lock.release()

@@ -407,6 +407,54 @@ class Simulation:
         return {"gear": self.gear, "clock": self.clock, "nl_ref": self.nb.nl_ref,
                 "nl_int": self.nb.nl_int}
 
+    def validate_checkpoint(self, arrays: dict, attrs: dict, where: str = "checkpoint") -> None:
+        """Check a checkpoint's arrays and attributes against this simulation before any kernel
+        sees them (a file from disk is untrusted input): raises InputError naming the field, its
+        value and what is allowed."""
+        n = self.n
+        expect = {"gear": ((6, n, 3), np.float64), "clock": ((2,), np.float64),
+                  "nl_ref": ((n, 2), np.float64), "nl_int": ((4,), np.int64)}
+        for name, (shape, dtype) in expect.items():
+            if name not in arrays:
+                raise InputError(f"{where}: array '{name}' is missing")
+            a = arrays[name]
+            if a.shape != shape or a.dtype != dtype:
+                raise InputError(f"{where}: array '{name}' has shape {a.shape} and dtype {a.dtype}; "
+                                 f"this run needs {shape} {np.dtype(dtype)}")
+        for name in ("gear", "clock"):
+            if not np.all(np.isfinite(arrays[name])):
+                raise InputError(f"{where}: array '{name}' holds NaN or infinity")
+        ref = arrays["nl_ref"]
+        if not (np.all(np.isfinite(ref)) or np.all(np.isposinf(ref))):
+            raise InputError(f"{where}: array 'nl_ref' must be all finite (cm) or all +inf (no list yet)")
+        count, ncell, builds, over = (int(v) for v in arrays["nl_int"])
+        if ncell != int(self.nb.nl_int[1]):
+            raise InputError(f"{where}: nl_int[1] (cells per side) = {ncell}; this run has {int(self.nb.nl_int[1])}")
+        if not 0 <= count <= len(self.nb.pairs):
+            raise InputError(f"{where}: nl_int[0] (listed pairs) = {count}; allowed 0 … {len(self.nb.pairs)}")
+        if builds < 0 or over < 0:
+            raise InputError(f"{where}: nl_int[2:4] = {builds}, {over}; must be >= 0")
+        total = self.total_steps
+        ints = {"step": (0, None), "n_segments": (0, 10 ** 9), "threads": (1, 1024), "seed": (0, None),
+                "settle_steps": (-1, self.schedule[0].end if self.schedule[0].stage < 0 else 0)}
+        for name, (lo, hi) in ints.items():
+            v = attrs.get(name, -1 if name == "settle_steps" else None)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+                allowed = f"an integer {lo} … {hi}" if hi is not None else f"an integer >= {lo}"
+                raise InputError(f"{where}: attribute '{name}' = {v!r}; allowed {allowed}")
+        for name in ("done", "parallel"):
+            if not isinstance(attrs.get(name), bool):
+                raise InputError(f"{where}: attribute '{name}' = {attrs.get(name)!r}; allowed true or false")
+        if attrs["seed"] != self.cfg["seed"]:
+            raise InputError(f"{where}: attribute 'seed' = {attrs['seed']}; config.toml has seed {self.cfg['seed']}")
+        settle = attrs.get("settle_steps", -1)
+        sched = build_schedule(self.cfg, settle_steps=settle if settle >= 0 else None)
+        if attrs["step"] > total_steps(sched):
+            raise InputError(f"{where}: attribute 'step' = {attrs['step']}; the schedule has {total_steps(sched)} steps")
+        t = attrs.get("time")
+        if not isinstance(t, float) or abs(t - attrs["step"] * self.dt) > 1e-9 * max(1.0, abs(t)):
+            raise InputError(f"{where}: attribute 'time' = {t!r}; step × dt = {attrs['step'] * self.dt!r} s")
+
     def restore(self, arrays: dict, step: int, settle_steps: int | None = None):
         """Restore the state written by ``checkpoint_arrays`` at ``step`` (and the step settling
         ended at, if it has): the pair list is rebuilt from the stored build positions, hence

@@ -27,7 +27,7 @@ def _fsync_path(path):
 
 
 @contextlib.contextmanager
-def atomic_h5_file(path):
+def atomic_h5_file(path, fault_point=None):
     """Yield an `h5py.File` open for writing at `path + ".tmp"`; on success move it onto `path`.
 
     The temporary file is closed, fsynced and `os.replace`d onto `path`, then the directory is
@@ -47,6 +47,9 @@ def atomic_h5_file(path):
     # Closing writes the last metadata, so fsync after close covers the whole file.
     f.close()
     _fsync_path(tmp)
+    if fault_point:
+        from .rundir import fault
+        fault(fault_point)
     os.replace(tmp, path)
     _fsync_path(os.path.dirname(os.path.abspath(path)))
 

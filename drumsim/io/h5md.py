@@ -25,6 +25,7 @@ import numpy as np
 
 from drumsim.errors import InputError
 from drumsim.io.checkpoint import atomic_h5_file
+from drumsim.io.rundir import ensure_space, fault
 
 TRAJECTORY = "trajectory.h5"
 SEGMENTS = "segments"
@@ -152,6 +153,8 @@ class TrajectoryWriter:
         """Write the buffered frames and samples (possibly none) as a new segment and rebuild
         trajectory.h5 over all segments. Returns the number of segments."""
         self._check_open()
+        ensure_space(self.run_dir, self.pending_bytes() + 64 * 1024 * (1 + len(self._segments) // 64),
+                     "a trajectory segment")
         self._write_segment()
         self._write_trajectory(final=False)
         return len(self._segments)
@@ -162,9 +165,25 @@ class TrajectoryWriter:
         self._check_open()
         if any(buf["step"].n for buf in self._buffers.values()):
             self._write_segment()
+        ensure_space(self.run_dir, self.segments_bytes(), "the consolidated trajectory.h5")
         self._write_trajectory(final=True)
         self._finalized = True
+        fault("final:before-rmtree")
         shutil.rmtree(self._segment_dir)
+
+    def pending_bytes(self):
+        """Bytes of the frames and samples buffered since the last commit (what the next segment holds)."""
+        return sum(buf.rows.nbytes + 16 * buf.n for buffers in self._buffers.values() for buf in buffers.values())
+
+    def segments_bytes(self):
+        """Bytes of the committed segment files (what the consolidated trajectory.h5 will hold)."""
+        total = 0
+        for i in range(len(self._segments)):
+            try:
+                total += os.path.getsize(os.path.join(self._segment_dir, self._segment_name(i)))
+            except OSError:
+                pass
+        return total
 
     # -- buffering ---------------------------------------------------------------------------
 
@@ -241,7 +260,7 @@ class TrajectoryWriter:
     # -- trajectory.h5 -----------------------------------------------------------------------
 
     def _write_trajectory(self, final):
-        with atomic_h5_file(self._path) as f:
+        with atomic_h5_file(self._path, fault_point="final:before-replace" if final else None) as f:
             f.attrs[LAYOUT_ATTR] = "final" if final else "segmented"
             self._write_static(f)
             copies = []  # (dataset, kind, name): filled from the segments when final

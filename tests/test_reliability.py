@@ -1,0 +1,245 @@
+"""The run directory's promises (docs/RELIABILITY.md), each against a fault: a kill at each step of
+the last write, a full disk, two writers, a finished run in the way, crafted checkpoints and
+configs, a bad state at a checkpoint, and leftovers. Tiny N, a few thousand steps."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import DRUMSIM, TINY, TINY_SCHEDULE, run_cli, set_args
+from test_restart import assert_bitwise, checkpoint_step, compare_runs, datasets, read_checkpoint
+
+# tiny: settle 1000 + relax 1000 + 3 stages of 1000 steps, checkpoints every 1000 steps
+SHORT = set_args(TINY_SCHEDULE)
+TOTAL = 5000
+
+
+def one_line_error(r, code, *words):
+    assert r.returncode == code, (r.returncode, r.stderr)
+    lines = [x for x in r.stderr.strip().splitlines() if not x.startswith("warning:")]
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+def straight_run(tmp_path, name="straight"):
+    run = tmp_path / name
+    r = run_cli("run", TINY, "-o", run, *SHORT, "--quiet")
+    assert r.returncode == 0, r.stderr
+    return run
+
+
+def long_run(run, *extra):
+    """A run in the background that lasts long enough to be disturbed."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    return subprocess.Popen([DRUMSIM, "run", str(TINY), "-o", str(run), "--quiet",
+                             *set_args({**TINY_SCHEDULE, "schedule.stage_time": 0.5}), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def wait_for_checkpoint(run, p, step=1000):
+    t0 = time.time()
+    while checkpoint_step(run) < step:
+        assert p.poll() is None, p.communicate()
+        assert time.time() - t0 < 120
+        time.sleep(0.02)
+
+
+# ------------------------------------------------------------------ 1. the last write
+
+@pytest.mark.parametrize("point", ["final:checkpoint", "final:before-replace", "final:before-rmtree"])
+def test_a_kill_during_the_final_consolidation_is_finished_by_resume(tmp_path, point):
+    a = straight_run(tmp_path)
+    b = tmp_path / "killed"
+    r = run_cli("run", TINY, "-o", b, *SHORT, "--quiet", env={"DRUMSIM_FAULT": point})
+    assert r.returncode == -signal.SIGKILL
+    _, attrs = read_checkpoint(b)
+    assert attrs["done"]                           # "done" was recorded before the consolidation
+    r = run_cli("run", "-o", b, "--resume")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(b / "trajectory.h5", "r") as f:
+        assert f.attrs["drumsim_layout"] == "final"
+    assert not (b / "segments").exists()
+    assert not list(b.glob("*.tmp"))
+    compare_runs(a, b, TOTAL)
+    # and a second resume has nothing left to do
+    r = run_cli("run", "-o", b, "--resume")
+    assert r.returncode == 0 and "already complete" in " ".join(r.stdout.split())
+
+
+# ------------------------------------------------------------------ full disk
+
+@pytest.fixture
+def small_fs(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    yield mnt
+    subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_is_exit_1_and_one_line_and_keeps_the_checkpoint(small_fs):
+    run = small_fs / "run"
+    r = run_cli("run", TINY, "-o", run, *set_args({**TINY_SCHEDULE, "schedule.stage_time": 2.0,
+                                                   "output.frame_interval": 1e-4}), "--quiet")
+    line = one_line_error(r, 1, "no space")
+    assert "MB" in line
+    arrays, attrs = read_checkpoint(run)          # the last good checkpoint is readable
+    assert np.all(np.isfinite(arrays["gear"])) and attrs["step"] > 0
+
+
+# ------------------------------------------------------------------ 2. one writer
+
+def test_a_second_writer_is_refused_naming_the_owner_and_a_stale_lock_is_taken_over(tmp_path):
+    run = tmp_path / "run"
+    p = long_run(run)
+    try:
+        wait_for_checkpoint(run, p)
+        r = run_cli("run", "-o", run, "--resume", "--quiet")
+        one_line_error(r, 2, "in use by", f"pid {p.pid}", "host")
+        r = run_cli("run", TINY, "-o", run, "--quiet", "--overwrite")
+        one_line_error(r, 2, "in use by", f"pid {p.pid}")
+        assert p.poll() is None                   # the owner was not disturbed
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    # the owner is dead, its lock file still names it: the next writer takes over and says so
+    assert f"pid {p.pid}" in (run / ".drumsim.lock").read_text()
+    r = run_cli("run", "-o", run, "--resume", "--quiet", *set_args({}))
+    assert r.returncode in (0, 75) or r.returncode == 0, r.stderr
+    assert "took over the lock" in r.stderr and f"pid {p.pid}" in r.stderr
+
+
+def test_the_lock_is_released_at_the_end(tmp_path):
+    run = straight_run(tmp_path)
+    assert (run / ".drumsim.lock").read_text() == ""
+
+
+# ------------------------------------------------------------------ 3. nothing overwritten
+
+def test_a_finished_run_without_checkpoint_is_not_replaced(tmp_path):
+    run = straight_run(tmp_path)
+    r = run_cli("analyze", run, "--no-figures")
+    assert r.returncode == 0, r.stderr
+    (run / "checkpoint.h5").unlink()
+    before = (run / "trajectory.h5").read_bytes()
+    r = run_cli("run", TINY, "-o", run, *SHORT, "--quiet")
+    one_line_error(r, 2, "already holds drumsim output", "--overwrite")
+    assert (run / "trajectory.h5").read_bytes() == before
+    # --overwrite removes the old outputs first, analysis included
+    r = run_cli("run", TINY, "-o", run, *SHORT, "--quiet", "--overwrite")
+    assert r.returncode == 0, r.stderr
+    assert not (run / "analysis").exists()
+    assert (run / "checkpoint.h5").exists()
+
+
+def test_dash_o_dot_keeps_the_users_config(tmp_path):
+    shutil.copy(TINY, tmp_path / "config.toml")
+    mine = (tmp_path / "config.toml").read_bytes()
+    r = run_cli("run", "config.toml", "-o", ".", "--quiet", cwd=tmp_path)
+    one_line_error(r, 2, "already holds drumsim output", "config.toml")
+    assert (tmp_path / "config.toml").read_bytes() == mine
+
+
+# ------------------------------------------------------------------ 4. untrusted files
+
+def stopped_run(tmp_path):
+    run = tmp_path / "stopped"
+    p = long_run(run)
+    wait_for_checkpoint(run, p, 2000)
+    p.send_signal(signal.SIGTERM)
+    p.communicate(timeout=120)
+    assert p.returncode == 75
+    return run
+
+
+def edit_checkpoint(run, fn):
+    with h5py.File(run / "checkpoint.h5", "r+") as f:
+        fn(f)
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda f: f["nl_int"].__setitem__(1, 10 ** 9), ["nl_int[1]", "1000000000"]),
+    (lambda f: f["nl_int"].__setitem__(0, 10 ** 9), ["nl_int[0]", "allowed 0"]),
+    (lambda f: f.attrs.__setitem__("step", -5), ["'step' = -5"]),
+    (lambda f: f.attrs.__setitem__("step", 10 ** 12), ["'step'", "steps"]),
+    (lambda f: f.attrs.__setitem__("n_segments", -1), ["'n_segments' = -1"]),
+    (lambda f: f.attrs.__setitem__("done", 3), ["'done' = 3"]),
+    (lambda f: f.attrs.__setitem__("time", 1e9), ["'time'"]),
+    (lambda f: f["gear"].__setitem__((0, 0, 0), np.nan), ["'gear'", "NaN"]),
+    (lambda f: (f.__delitem__("gear"), f.create_dataset("gear", data=np.zeros((6, 3, 3)))), ["'gear'", "shape"]),
+    (lambda f: (f.__delitem__("clock"),), ["'clock' is missing"]),
+], ids=["ncell", "count", "negative-step", "step-past-end", "segments", "done", "time", "nan", "shape", "missing"])
+def test_a_crafted_checkpoint_is_refused_before_any_kernel(tmp_path, edit, words):
+    run = stopped_run(tmp_path)
+    edit_checkpoint(run, edit)
+    r = run_cli("run", "-o", run, "--resume", "--quiet")
+    one_line_error(r, 2, "checkpoint.h5", *words)
+
+
+@pytest.mark.parametrize("text", ["[[[ not toml", "seed = -4\n", "[grains]\nfill = 2.0\n", "\xff\xfe"])
+def test_a_corrupt_config_toml_on_resume_is_one_line(tmp_path, text):
+    run = stopped_run(tmp_path)
+    (run / "config.toml").write_text(text, encoding="utf-8", errors="surrogateescape")
+    r = run_cli("run", "-o", run, "--resume", "--quiet")
+    one_line_error(r, 2, "config.toml")
+
+
+def test_resume_with_another_config_is_refused(tmp_path):
+    run = stopped_run(tmp_path)
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.read_text().replace("seed = 3", "seed = 4"))
+    r = run_cli("run", other, "-o", run, "--resume", "--quiet")
+    one_line_error(r, 2, "differs from the config.toml", "seed")
+    # the same config file is fine
+    r = run_cli("run", TINY, "-o", run, "--resume", "--quiet", *set_args({**TINY_SCHEDULE, "schedule.stage_time": 0.5}))
+    assert r.returncode in (0, 75) and "differs" not in r.stderr
+
+
+# ------------------------------------------------------------------ 5. a good last checkpoint
+
+def test_a_bad_state_never_replaces_the_last_good_checkpoint(tmp_path):
+    from drumsim.config import load_config
+    from drumsim.errors import RunFailed
+    from drumsim.runner import Run, _atomic_text
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    cfg = load_config(TINY, dict(TINY_SCHEDULE))
+    _atomic_text(run_dir / "config.toml", cfg.to_toml())
+    run = Run(cfg, run_dir, resume=False, threads=1, progress=None)
+    run.open_writer()
+    run.sim.run(steps=1000)
+    run.checkpoint()
+    good = (run_dir / "checkpoint.h5").read_bytes()
+    run.sim.gear[0, 0, 0] = 576.0          # a body far outside the 1 cm drum, no sample in between
+    with pytest.raises(RunFailed, match="left the drum"):
+        run.checkpoint()
+    assert (run_dir / "checkpoint.h5").read_bytes() == good
+    assert (run_dir / "failed-state.h5").exists()
+
+
+# ------------------------------------------------------------------ 8. leftovers
+
+def test_resume_removes_leftovers(tmp_path):
+    run = stopped_run(tmp_path)
+    (run / "checkpoint.h5.tmp").write_bytes(b"partial")
+    (run / "trajectory.h5.tmp").write_bytes(b"partial")
+    (run / "segments" / "seg-000999.h5.tmp").write_bytes(b"partial")
+    (run / "segments" / "seg-000999.h5").write_bytes(b"orphan")
+    r = run_cli("run", "-o", run, "--resume", "--quiet", *set_args({}))
+    assert r.returncode in (0, 75), r.stderr
+    assert not list(run.glob("*.tmp")) and not list((run / "segments").glob("*.tmp")) \
+        if (run / "segments").exists() else not list(run.glob("*.tmp"))
+    assert not (run / "segments" / "seg-000999.h5").exists()
