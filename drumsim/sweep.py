@@ -61,6 +61,7 @@ import signal
 import socket
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -195,6 +196,19 @@ def _check_key(key: str, where: str, label: str) -> None:
         raise InputError(f"{where}: {label}.seed: give seeds in the top-level list seeds = [1, 2, ...]")
 
 
+def _check_schema(key: str, value: object, where: str, label: str) -> None:
+    """A swept or fixed key must be a config key of the schema, with a value it allows: checked
+    when the sweep file loads, so that a typo fails before any point starts (exit 2)."""
+    from drumsim.config import KEYS, _check_value as check_config_value, _unknown
+
+    if key not in KEYS:
+        raise InputError(f"{where}: {label}: {_unknown(key)}") from None
+    try:
+        check_config_value(key, KEYS[key], value)
+    except InputError as exc:
+        raise InputError(f"{where}: {label}: {exc}") from None
+
+
 def load_sweep(path: str | os.PathLike) -> Sweep:
     """Read and validate a sweep file (DESIGN §7). Every problem is an ``InputError`` with a one-line
     message that names the file and the key."""
@@ -264,13 +278,17 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
             if not isinstance(values, list) or not values:
                 raise InputError(f"{where}: {label}.{key}: must be a non-empty list of values (got {_short(values)})")
             _check_value(values, where, f"{label}.{key}")
+            for v in values:
+                _check_schema(key, v, where, label)
             canon = [_canonical(v) for v in values]
-            if len(set(canon)) != len(canon):
+            # a zipped list may repeat a value (one knob at a time); its tuples must differ (below)
+            if label == "grid" and len(set(canon)) != len(canon):
                 dup = next(v for v, c in zip(values, canon) if canon.count(c) > 1)
                 raise InputError(f"{where}: {label}.{key}: value {_short(dup)} is listed twice")
     for key, value in fixed.items():
         _check_key(key, where, "set")
         _check_value(value, where, f"set.{key}")
+        _check_schema(key, value, where, "set")
 
     if zipped:
         lengths = {k: len(v) for k, v in zipped.items()}
@@ -281,6 +299,12 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
                 f"{where}: zip.{other}: has {lengths[other]} values but zip.{first} has {lengths[first]} "
                 "(zipped lists advance together and must have equal lengths)"
             )
+    if zipped:
+        tuples = [_canonical(t) for t in zip(*zipped.values())]
+        if len(set(tuples)) != len(tuples):
+            k = next(i for i, c in enumerate(tuples) if c in tuples[:i])
+            raise InputError(f"{where}: zip: entry {k} ({', '.join(f'{key} = {_short(v[k])}' for key, v in zipped.items())}) "
+                             "is listed twice")
     for key in grid:
         if key in zipped:
             raise InputError(f"{where}: grid.{key}: also in [zip]; a key is either crossed or zipped")
@@ -709,6 +733,20 @@ def _run_points(tasks: list[dict], backend: _Backend, point_fn: Callable, on_res
     def failed(task: dict, error: str) -> dict:
         return {"id": task["id"], "status": "failed", "exit_code": None, "error": error, "elapsed_s": 0.0}
 
+    def forward() -> None:
+        """Pass the stop to the workers as SIGINT: a running point checkpoints and reports exit 75,
+        an idle worker ignores it (``_init_pool_worker``)."""
+        for proc in list(getattr(executor, "_processes", {}).values()):
+            with contextlib.suppress(OSError):
+                os.kill(proc.pid, signal.SIGINT)
+
+    old_handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        def stop(signum, frame):
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old_handlers[sig] = signal.signal(sig, stop)
+
     try:
         while pending or in_flight:
             while pending and not interrupted and len(in_flight) < backend.max_in_flight:
@@ -748,14 +786,21 @@ def _run_points(tasks: list[dict], backend: _Backend, point_fn: Callable, on_res
         for fut in list(in_flight):
             if fut.cancel():
                 in_flight.pop(fut)
-        try:  # running points checkpoint on the same SIGINT; collect what they report
-            for fut in cf.as_completed(list(in_flight)):
-                task = in_flight.pop(fut)
-                if not fut.cancelled() and fut.exception() is None:
-                    on_result(fut.result())
-        except KeyboardInterrupt:
-            pass
+        # a Ctrl-C on a terminal reaches the workers too; a signal to this process alone does not
+        forward()
+        # the points checkpoint and report exit 75; collect what they report (a second signal is
+        # passed on too, and the wait goes on: nothing is left writing behind this process's back)
+        while in_flight:
+            try:
+                for fut in cf.as_completed(list(in_flight)):
+                    task = in_flight.pop(fut)
+                    if not fut.cancelled() and fut.exception() is None:
+                        on_result(fut.result())
+            except KeyboardInterrupt:
+                forward()
     finally:
+        for sig, old in old_handlers.items():
+            signal.signal(sig, old)
         with contextlib.suppress(Exception):
             if isinstance(executor, cf.ProcessPoolExecutor):
                 executor.shutdown(wait=not in_flight, cancel_futures=True)

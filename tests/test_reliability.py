@@ -243,3 +243,71 @@ def test_resume_removes_leftovers(tmp_path):
     assert not list(run.glob("*.tmp")) and not list((run / "segments").glob("*.tmp")) \
         if (run / "segments").exists() else not list(run.glob("*.tmp"))
     assert not (run / "segments" / "seg-000999.h5").exists()
+
+
+# ------------------------------------------------------------------ 6. sweeps stop cleanly
+
+def write_sweep(tmp_path, body, name="s"):
+    f = tmp_path / f"{name}.toml"
+    f.write_text(f'base = "{TINY}"\n' + body)
+    return f
+
+
+@pytest.mark.parametrize("body, words", [
+    ('[grid]\n"grains.fil" = [0.3, 0.4]\n', ["grains.fil", "unknown config key"]),
+    ('[set]\n"grains.fill" = "lots"\n', ["grains.fill", "expected a number"]),
+    ('[zip]\n"grains.fill" = [0.3, 2.0]\n"seed_x.y" = [1, 2]\n', ["grains.fill", "<= 1"]),
+    ('[zip]\n"grains.fill" = [0.3, 0.3]\n"beams.gamma" = [5.0, 5.0]\n', ["entry 1", "listed twice"]),
+])
+def test_a_bad_sweep_key_is_exit_2_before_any_point(tmp_path, body, words):
+    f = write_sweep(tmp_path, body)
+    r = run_cli("sweep", f, "-o", tmp_path / "out")
+    one_line_error(r, 2, *words)
+    assert not (tmp_path / "out" / "points").exists()
+
+
+def test_a_zip_may_repeat_a_value_when_its_tuples_differ(tmp_path):
+    f = write_sweep(tmp_path, '[zip]\n"grains.fill" = [0.3, 0.3]\n"beams.gamma" = [5.0, 6.0]\n')
+    r = run_cli("sweep", f, "--list")
+    assert r.returncode == 0, r.stderr
+    assert len(r.stdout.split()) == 2
+
+
+def drumsim_children(pid):
+    r = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return [int(x) for x in r.stdout.split()]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_to_the_sweep_alone_stops_its_workers_with_checkpoints(tmp_path, sig):
+    body = ('seeds = [1, 2]\n[set]\n' + "".join(f'"{k}" = {v!r}\n' for k, v in
+            {**TINY_SCHEDULE, "schedule.stage_time": 0.5}.items()).replace("'", '"'))
+    f = write_sweep(tmp_path, body)
+    out = tmp_path / "out"
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    p = subprocess.Popen([DRUMSIM, "sweep", str(f), "-o", str(out), "-j", "2"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        t0 = time.time()
+        while True:        # both points have written a checkpoint past the first
+            steps = [checkpoint_step(d) for d in (out / "points").glob("*")] if (out / "points").exists() else []
+            if len(steps) == 2 and min(steps) >= 1000:
+                break
+            assert p.poll() is None, p.communicate()
+            assert time.time() - t0 < 180
+            time.sleep(0.05)
+        workers = drumsim_children(p.pid)
+        os.kill(p.pid, sig)                     # the parent alone, not its process group
+        p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 75
+    time.sleep(0.5)
+    for w in workers:                           # no worker left running and writing
+        assert not os.path.exists(f"/proc/{w}") or "zombie" in open(f"/proc/{w}/status").read().lower()
+    for d in (out / "points").glob("*"):
+        _, attrs = read_checkpoint(d)
+        assert not attrs["done"] and attrs["step"] > 0
+    r = run_cli("sweep", f, "-o", out, "-j", "2", timeout=600)
+    assert r.returncode == 0, r.stderr

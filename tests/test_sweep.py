@@ -226,12 +226,12 @@ def test_ambiguous_short_names_use_full_key(tmp_path):
     s = sw.load_sweep(write_sweep(tmp_path, """\
         base = "base.toml"
         [grid]
-        "drum.size" = [1]
-        "grains.size" = [2]
+        "contact.Y" = [1e7]
+        "disks.Y" = [2e7]
         "grains.fill" = [0.5]
     """))
     (q,) = sw.expand(s)
-    assert q.id.startswith("drum.size=1_fill=0.5_grains.size=2-")
+    assert q.id.startswith("contact.Y=1e+07_disks.Y=2e+07_fill=0.5-"), q.id
 
 
 BAD_SWEEPS = [
@@ -241,9 +241,9 @@ BAD_SWEEPS = [
     ('base = "base.toml"\n[grid]\n"grains.fill" = 0.3\n', "grid.grains.fill"),
     ('base = "base.toml"\n[grid]\n"grains.fill" = []\n', "grid.grains.fill"),
     ('base = "base.toml"\n[grid]\n"grains.fill" = [0.3, 0.3]\n', "grid.grains.fill"),
-    ('base = "base.toml"\n[zip]\n"a.x" = [1, 2]\n"a.y" = [1]\n', "zip.a.y"),
-    ('base = "base.toml"\n[grid]\n"a.x" = [1]\n[zip]\n"a.x" = [1]\n', "grid.a.x"),
-    ('base = "base.toml"\n[grid]\n"a.x" = [1]\n[set]\n"a.x" = 2\n', "set.a.x"),
+    ('base = "base.toml"\n[zip]\n"grains.fill" = [0.1, 0.2]\n"beams.gamma" = [1.0]\n', "zip.beams.gamma"),
+    ('base = "base.toml"\n[grid]\n"grains.fill" = [0.1]\n[zip]\n"grains.fill" = [0.1]\n', "grid.grains.fill"),
+    ('base = "base.toml"\n[grid]\n"grains.fill" = [0.1]\n[set]\n"grains.fill" = 0.2\n', "set.grains.fill"),
     ('base = "base.toml"\nseeds = [1, 2.5]\n', "seeds"),
     ('base = "base.toml"\nseeds = [1, true]\n', "seeds"),
     ('base = "base.toml"\nseeds = "1"\n', "seeds"),
@@ -254,7 +254,7 @@ BAD_SWEEPS = [
     ('base = "base.toml"\n[set]\n"a.t" = 1979-05-27\n', "set.a.t"),
     ('base = "base.toml"\n[plot]\nkey = 3\n', "plot.key"),
     ('base = "base.toml"\n[plot]\ny = "a"\n', "plot.y"),
-    ('base = "base.toml"\n[grid]\n"a.x" = [1]\n[plot]\nx = "a.z"\n', "plot.x"),
+    ('base = "base.toml"\n[grid]\n"grains.fill" = [0.1]\n[plot]\nx = "beams.E"\n', "plot.x"),
     ('base = "base.toml"\nname = "a/b"\n', "name"),
     ('base = "base.toml"\n[grid\n', "invalid TOML"),
 ]
