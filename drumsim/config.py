@@ -40,6 +40,10 @@ DEFAULT_DENSITY = 4.0      # g/cm²
 # time.dt = "auto" takes this fraction of the largest stable δt of the grain at rest (docs/STABILITY.md:
 # grains squashed in a loaded bed lose up to 25 % of it, and a run at 0.82 of it failed after 82 s)
 DT_SAFETY = 0.6
+# bounds of what one run can hold: grains (any model) and Ω stages of a schedule
+MAX_GRAINS = 1_000_000
+MAX_STAGES = 10_000
+MAX_DT = 1e-2              # s: no granular contact resolves at a coarser step
 
 SCHEMA: dict[str, Any] = {
     "seed": Key(1, "int", lo=0, doc="seed of the generator for sizes and placement"),
@@ -54,7 +58,7 @@ SCHEMA: dict[str, Any] = {
     "grains": {
         "shape": Key("squares", "str", choices=("squares", "disks", "compound")),
         "fill": Key(0.5, "float", lo=0.0, hi=1.0, doc="fraction of the drum area the settled bed occupies"),
-        "n_grains": Key(0, "int", lo=0, doc="number of grains; 0 = from fill"),
+        "n_grains": Key(0, "int", lo=0, hi=MAX_GRAINS, doc="number of grains; 0 = from fill"),
         "size_min": Key(0.1, "float", positive=True, doc="cm"),
         "size_max": Key(0.2, "float", positive=True, doc="cm"),
         "density": Key(DEFAULT_DENSITY, "float", positive=True,
@@ -70,7 +74,7 @@ SCHEMA: dict[str, Any] = {
         "form": Key("paper", "str", choices=("paper", "consistent")),
     },
     "contact": {
-        "Y": Key(2e7, "float", lo=0.0, doc="g/(cm·s²)"),
+        "Y": Key(2e7, "float", positive=True, doc="g/(cm·s²)"),
     },
     "disks": {
         "Y": Key(2e7, "float", lo=0.0, doc="Hertz constant, F = Y·ξ^1.5 (CGS)"),
@@ -90,8 +94,8 @@ SCHEMA: dict[str, Any] = {
                                doc="largest ω·δt of undamped contacts (Gear, c0 = 3/16: 0.313)"),
     },
     "schedule": {
-        "omega_min": Key(0.1, "float", lo=0.0, doc="1/s"),
-        "omega_max": Key(1.3, "float", lo=0.0, doc="1/s"),
+        "omega_min": Key(0.1, "float", lo=0.0, hi=1000.0, doc="1/s"),
+        "omega_max": Key(1.3, "float", lo=0.0, hi=1000.0, doc="1/s"),
         "omega_step": Key(0.1, "float", positive=True, doc="1/s"),
         "settle_time": Key(3.0, "float", lo=0.0,
                            doc="s at Ω = 0 before relaxing: the cap when settle_speed > 0, else fixed"),
@@ -156,6 +160,8 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
         value = float(value)
         if not math.isfinite(value):
             raise InputError(f"config key '{dotted}' = {value}: expected a finite number")
+        if value > MAX_DT:
+            raise InputError(f"config key '{dotted}' = {value:g}: must be <= {MAX_DT:g} s (or \"auto\")")
     elif key.kind == "str":
         if not isinstance(value, str):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a string")
@@ -291,6 +297,13 @@ def _cross_checks(c: dict[str, Any]):
                          "set schedule.stage_time")
     if c["grains.size_max"] > 0.25 * c["drum.diameter"]:
         raise InputError(f"config key 'grains.size_max' = {c['grains.size_max']}: must be <= drum.diameter/4")
+    if c["drum.wall_size"] > 0.25 * c["drum.diameter"]:
+        raise InputError(f"config key 'drum.wall_size' = {c['drum.wall_size']:g}: must be <= drum.diameter/4 "
+                         f"= {0.25 * c['drum.diameter']:g}")
+    lo, hi, d = c["schedule.omega_min"], c["schedule.omega_max"], c["schedule.omega_step"]
+    if (hi - lo) / d + 1 > MAX_STAGES:
+        raise InputError(f"config key 'schedule.omega_step' = {d:g}: (omega_max − omega_min)/omega_step = "
+                         f"{(hi - lo) / d:.3g} stages per branch; at most {MAX_STAGES}")
 
 
 def demo_path() -> Path:
@@ -302,12 +315,26 @@ def load_config(path=None, overrides: dict[str, Any] | None = None) -> Config:
     src = str(path) if path is not None else str(demo_path())
     data = read_toml(src)
     flat = _flatten(data)
+    _one_of_fill_and_count(flat, f"config file '{src}'")
     if overrides:
         for k in overrides:
             if k not in KEYS:
                 raise _unknown(k)
+        _one_of_fill_and_count(overrides, "--set")
+        # an override of one of fill and n_grains replaces the other from the file
+        if overrides.get("grains.n_grains"):
+            flat.pop("grains.fill", None)
+        if "grains.fill" in overrides:
+            flat.pop("grains.n_grains", None)
         flat.update(overrides)
     return resolve(validate(flat, src))
+
+
+def _one_of_fill_and_count(flat: dict, where: str) -> None:
+    """grains.fill and grains.n_grains say the same thing two ways: one source gives one of them."""
+    if "grains.fill" in flat and flat.get("grains.n_grains"):
+        raise InputError(f"{where} sets both grains.fill = {_fmt(flat['grains.fill'])} and grains.n_grains = "
+                         f"{_fmt(flat['grains.n_grains'])}: give one of them")
 
 
 def resolve(cfg: Config) -> Config:

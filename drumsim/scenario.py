@@ -19,6 +19,7 @@ import numpy as np
 
 from .engine import (LINK_BEAM_CONSISTENT, LINK_BEAM_PAPER, SPECIES_GRAIN_TRIANGLE,
                      SPECIES_WALL_DRIVEN, SPECIES_WALL_FREE)
+from .config import MAX_GRAINS
 from .errors import InputError
 from .geometry import triangle_inertia
 
@@ -76,7 +77,11 @@ def n_grains_for_fill(cfg, r_bed: float) -> int:
     """Grains whose settled bed covers ``fill`` of the drum area: fill·πR²·packing / E[P²]."""
     a, b = cfg["grains.size_min"], cfg["grains.size_max"]
     mean_area = (b ** 3 - a ** 3) / (3.0 * (b - a)) if b > a else a * a
-    return int(round(cfg["grains.fill"] * math.pi * r_bed ** 2 * cfg["grains.packing"] / mean_area))
+    n = int(round(cfg["grains.fill"] * math.pi * r_bed ** 2 * cfg["grains.packing"] / mean_area))
+    if n > MAX_GRAINS:
+        raise InputError(f"config key 'grains.fill' = {cfg['grains.fill']:g} in drum.diameter = "
+                         f"{cfg['drum.diameter']:g} cm gives {n:.3g} grains; at most {MAX_GRAINS:,}")
+    return n
 
 
 def bed_radius(cfg) -> float:

@@ -24,12 +24,13 @@ from .integrate import corrector_coefficients
 from .observables import measure
 from .scenario import build
 from .schedule import build_schedule, segment_at, total_steps
-from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, GRAVITY, self_weight_strain, stability_report
+from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, GRAVITY, checked_stability_report, self_weight_strain
 
 PAIRS_PER_BODY = 48
 SETTLE_DRAG = 200.0   # 1/s: terminal speed g/c = 5 cm/s while the placed rows settle
 SETTLE_CHECK = 0.01   # s: how often settling asks whether the bed is at rest
 SETTLE_MIN = 0.05     # s: the shortest settling (the placed rows start at rest, in the air)
+MAX_CELLS = 10 ** 8   # cells of the neighbour grid (0.8 GB of int64 at most)
 HEALTH_EVERY = 0.01   # s: how often Simulation.run() checks the state for a blow-up
 SPEED_LIMIT_FACTOR = 10.0   # × the fastest flow the drum can drive: faster is a blow-up
 
@@ -69,7 +70,7 @@ class Simulation:
         # settling ends when the bed is at rest: the step it ended at (None: not yet, or fixed)
         self.settle_steps = None
         self.schedule = build_schedule(cfg)
-        self.stability = stability_report(cfg, sc)
+        self.stability = checked_stability_report(cfg, sc)
         if check_stability and not self.stability["stable"]:
             raise InputError(self.stability["message"])
         self.bed_strain = self_weight_strain(cfg, sc)
@@ -117,6 +118,10 @@ class Simulation:
         cell = 2.0 * float(self.rb.max()) + skin
         lo = -R - cell
         ncell = int(math.ceil(2.0 * (R + cell) / cell)) + 1
+        if ncell * ncell > MAX_CELLS:
+            raise InputError(f"config key 'drum.diameter' = {cfg['drum.diameter']:g} cm: the cell list would "
+                             f"have {ncell * ncell:.3g} cells of {cell:.3g} cm; at most {MAX_CELLS:.0e} "
+                             f"(a drum of at most ~{math.sqrt(MAX_CELLS) * cell:.0f} cm for these grains)")
         self.prm = E.empty_prm()
         self.prm[E.P_DT] = self.dt
         self.prm[E.P_Y] = cfg["contact.Y"]

@@ -19,6 +19,7 @@ from math import comb
 
 import numpy as np
 
+from .errors import InputError
 from .forces.beams import link_force
 
 GRAVITY = 981.0   # cm/s²
@@ -140,6 +141,23 @@ def _reference_grain(cfg, P):
     return pos, mass, inertia, np.array(links), np.array(pars)
 
 
+def checked_stability_report(cfg, sc) -> dict:
+    """``stability_report``, with parameters so extreme that the analysis itself breaks (overflow,
+    no convergence) turned into one line that names the keys involved."""
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            rep = stability_report(cfg, sc)
+    except (np.linalg.LinAlgError, FloatingPointError, OverflowError, ZeroDivisionError, ValueError) as exc:
+        raise InputError(f"the stability analysis fails for these parameters ({str(exc).splitlines()[0]}): "
+                         f"check beams.E = {cfg['beams.E']:g}, beams.I = {cfg['beams.I']:g}, beams.gamma = "
+                         f"{cfg['beams.gamma']:g}, contact.Y = {cfg['contact.Y']:g}, grains.density = "
+                         f"{cfg['grains.density']:g} and time.dt = {cfg['time.dt']:g}") from None
+    if not (math.isfinite(rep["dt_max"]) and rep["dt_max"] > 0):
+        raise InputError(f"the stability analysis finds no stable step for these parameters (beams.E, beams.I, "
+                         f"beams.gamma, contact.Y, grains.density)")
+    return rep
+
+
 def floor_sig(x: float, digits: int = 2) -> float:
     """x rounded down to ``digits`` significant digits (a resolved δt that reads well and never
     exceeds what was asked)."""
@@ -160,7 +178,7 @@ def auto_dt(cfg) -> float:
     flat["time.dt"] = 1e-6   # a placeholder: the bisection starts from it and doubles
     probe = Config(flat, cfg.source)
     sc = build(probe, np.random.default_rng(cfg["seed"]))
-    rep = stability_report(probe, sc)
+    rep = checked_stability_report(probe, sc)
     return floor_sig(cfg["time.dt_safety"] * rep["dt_max"], 2)
 
 

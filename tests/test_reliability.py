@@ -311,3 +311,51 @@ def test_a_signal_to_the_sweep_alone_stops_its_workers_with_checkpoints(tmp_path
         assert not attrs["done"] and attrs["step"] > 0
     r = run_cli("sweep", f, "-o", out, "-j", "2", timeout=600)
     assert r.returncode == 0, r.stderr
+
+
+# ------------------------------------------------------------------ 7. bad input, everywhere
+
+@pytest.mark.parametrize("sets, words", [
+    (["contact.Y=0"], ["contact.Y", "> 0"]),
+    (["drum.diameter=1e6"], ["grains.fill", "drum.diameter", "at most"]),
+    (["drum.wall_size=1e300"], ["drum.wall_size", "drum.diameter/4"]),
+    (["grains.n_grains=1000000000000"], ["grains.n_grains", "<="]),
+    (["beams.I=1e300"], ["stability analysis", "beams.I"]),
+    (["time.dt=1e300"], ["time.dt", "<= 0.01"]),
+    (["schedule.omega_max=1e300"], ["schedule.omega_max", "<= 1000"]),
+    (["schedule.omega_step=1e-12"], ["schedule.omega_step", "at most"]),
+    (["grains.fill=0.3", "grains.n_grains=5"], ["grains.fill", "grains.n_grains", "one of them"]),
+], ids=["Y0", "diameter", "wall_size", "n_grains", "I", "dt", "omega_max", "omega_step", "fill-and-n"])
+def test_extreme_values_are_one_line_and_exit_2(tmp_path, sets, words):
+    run = tmp_path / "run"
+    r = run_cli("run", TINY, "-o", run, *[a for s in sets for a in ("--set", s)], timeout=120)
+    one_line_error(r, 2, *words)
+    assert not run.exists()
+
+
+def test_fill_and_n_grains_in_one_file_conflict_but_an_override_replaces(tmp_path):
+    both = tmp_path / "both.toml"
+    both.write_text(TINY.read_text().replace("fill = 0.3", "fill = 0.3\nn_grains = 7"))
+    r = run_cli("run", both, "-o", tmp_path / "run")
+    one_line_error(r, 2, "both.toml", "grains.fill", "grains.n_grains")
+    from drumsim.config import load_config
+    assert load_config(TINY, {"grains.n_grains": 7})["grains.n_grains"] == 7
+
+
+@pytest.mark.parametrize("where", ["file", "proc", "readonly"])
+def test_an_output_directory_that_cannot_be_written_is_one_line(tmp_path, where):
+    if where == "file":
+        (tmp_path / "plain").write_text("x")
+        target = tmp_path / "plain" / "run"
+    elif where == "proc":
+        target = "/proc/drumsim-run"
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        os.chmod(ro, 0o555)
+        target = ro / "run"
+        if os.access(ro, os.W_OK):          # root ignores the mode bits
+            os.chmod(ro, 0o755)
+            pytest.skip("root can write a read-only directory")
+    r = run_cli("run", TINY, "-o", target)
+    one_line_error(r, 2, "-o")
