@@ -20,7 +20,7 @@ fidelity-runs: $(STAMP)
 	for s in $(FIDELITY_SWEEPS); do $(DRUMSIM) sweep configs/sweeps/$$s.toml -j $(FIDELITY_JOBS) || exit $$?; done
 
 fidelity-tables: $(STAMP)
-	$(PY) scripts/fidelity_study.py results/sweeps/density --group grains.density --out results/fidelity/density
+	$(PY) scripts/fidelity_study.py results/sweeps/density --group grains.density --converge 4 --out results/fidelity/density
 	$(PY) scripts/fidelity_study.py results/sweeps/protocol --group seed --out results/fidelity/protocol
 	$(PY) scripts/fidelity_study.py results/sweeps/n500 --group drum.diameter --out results/fidelity/n500
 	$(PY) scripts/fidelity_study.py results/sweeps/sigma-gamma --group beams.gamma --out results/fidelity/sigma-gamma

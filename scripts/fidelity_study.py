@@ -108,6 +108,8 @@ def measure_run(run_dir: Path) -> dict:
         f = fit_theta_quadratic(w, [s[f"{key}_2"] for s in out["stages"]])
         out[f"{key}_c"] = f["theta_c"]
         out[f"{key}_c_err"] = f["theta_c_err"]
+        # θ over all stages (θ hardly depends on Ω here): the least noisy single number per run
+        out[f"{key}_mean"] = _mean([s[f"{key}_2"] for s in out["stages"]])
     # the running mean of θ_COM over each stage (the convergence figure)
     out["running"] = []
     for r in an.results:
@@ -179,18 +181,23 @@ def tables(points, keys) -> tuple[str, dict]:
                          f"{fmt(*a(lambda s: s['sigma_0.5'])[:2])} | {fmt(*a(lambda s: s['sigma_mid'])[:2])} | "
                          f"{fmt(*a(lambda s: s['mid_balance'])[:2])} | {fmt(*a(lambda s: s['f_cum_max'])[:2], '.1f')} | "
                          f"{a(lambda s: s['theta_p05'])[0]:.0f}–{a(lambda s: s['theta_p95'])[0]:.0f} |")
-    lines += ["", "## θ_c (Eq. 23 fit over the stages' second halves; mean ± standard error over seeds)", "",
-              f"| {head} | seeds | θ_c by COM (°) | θ_c by surface fit (°) |", "|" + "---:|" * (len(keys) + 3)]
+    lines += ["", "## θ_c (Eq. 23 fit over the stages' second halves) and θ̄ (their mean); mean ± standard error "
+              "over seeds", "",
+              f"| {head} | seeds | θ_c by COM (°) | θ_c by surface fit (°) | θ̄ by COM, all stages (°) | "
+              "θ̄ by surface fit (°) |", "|" + "---:|" * (len(keys) + 5)]
     for k, ps in sorted(groups.items()):
         row = " | ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in k)
         c = agg([p["theta_com_c"] for p in ps])
         f = agg([p["theta_fit_c"] for p in ps])
+        cm = agg([p["theta_com_mean"] for p in ps])
+        fm = agg([p["theta_fit_mean"] for p in ps])
         agg_out[k] = {"theta_com_c": c, "theta_fit_c": f}
-        lines.append(f"| {row} | {len(ps)} | {fmt(*c[:2], '.1f')} | {fmt(*f[:2], '.1f')} |")
+        lines.append(f"| {row} | {len(ps)} | {fmt(*c[:2], '.1f')} | {fmt(*f[:2], '.1f')} | {fmt(*cm[:2], '.1f')} | "
+                     f"{fmt(*fm[:2], '.1f')} |")
     return "\n".join(lines) + "\n", groups
 
 
-def figures(groups, keys, out: Path):
+def figures(groups, keys, out: Path, converge=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -199,7 +206,8 @@ def figures(groups, keys, out: Path):
     x = np.array([k[0] for k in xs], dtype=float)
     # θ_c and the shape against the group key
     fig, ax = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
-    for key, lab, mk in (("theta_com_c", "θ_c by COM", "o"), ("theta_fit_c", "θ_c by surface fit", "s")):
+    for key, lab, mk in (("theta_com_c", "θ_c by COM (Eq. 23 fit)", "o"), ("theta_fit_c", "θ_c by surface fit", "s"),
+                         ("theta_com_mean", "θ̄ by COM, all stages", "D")):
         m = [agg([p[key] for p in groups[k]]) for k in xs]
         ax[0].errorbar(x, [v[0] for v in m], yerr=[v[1] if np.isfinite(v[1]) else 0 for v in m], marker=mk,
                        capsize=3, label=lab)
@@ -222,6 +230,10 @@ def figures(groups, keys, out: Path):
     if keys[0] == "grains.density":
         for a in ax:
             a.set_xscale("log")
+            a.set_xticks(x)
+            a.set_xticklabels([f"{v:g}" for v in x])
+            a.minorticks_off()
+            a.set_xlabel("grains.density (g/cm²)")
     fig.savefig(out / "theta_c_and_strain.png", dpi=110)
     plt.close(fig)
     # θ(Ω) and σ_flow(Ω) per group
@@ -252,12 +264,13 @@ def figures(groups, keys, out: Path):
     plt.close(fig)
     # convergence: running mean of θ_COM in each stage, for every run of the first group listed
     fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
-    for p in groups[xs[len(xs) // 2]]:
+    pick = next((k for k in xs if converge is not None and k[0] == converge), xs[len(xs) // 2])
+    for p in groups[pick]:
         for r in p["running"]:
             ax.plot(r["t"], r["mean"], lw=1, label=f"Ω = {r['omega']:g}, seed {p['config']['seed']}")
     ax.set_xlabel("time in stage (s)")
     ax.set_ylabel("running mean of θ_COM (°)")
-    ax.set_title(", ".join(f"{kk} = {v:g}" for kk, v in zip(keys, xs[len(xs) // 2])), fontsize=9)
+    ax.set_title(", ".join(f"{kk} = {v:g}" for kk, v in zip(keys, pick)), fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     fig.savefig(out / "theta_convergence.png", dpi=110)
     plt.close(fig)
@@ -269,6 +282,8 @@ def main(argv=None):
     ap.add_argument("--runs", nargs="*", type=Path, default=[], help="run directories instead of a sweep")
     ap.add_argument("--group", nargs="+", default=["grains.density"], help="config keys that define a point")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--converge", type=float, default=None,
+                    help="the value of the first group key whose runs the convergence figure shows (default: the middle)")
     args = ap.parse_args(argv)
     runs = list(args.runs)
     if args.sweep:
@@ -286,7 +301,7 @@ def main(argv=None):
     (args.out / "fidelity.md").write_text(text)
     (args.out / "points.json").write_text(json.dumps(
         [{k: v for k, v in p.items() if k != "running"} for p in points], indent=1, default=float))
-    figures(groups, args.group, args.out)
+    figures(groups, args.group, args.out, args.converge)
     print(text)
     return 0
 
