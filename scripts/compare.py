@@ -83,6 +83,26 @@ def theta_c_table(summaries: dict) -> str:
     return "\n".join(lines + notes) + "\n"
 
 
+def order_table(summaries: dict) -> str:
+    """θ_COM of each model at every stage, and whether disks < compound < squares holds there."""
+    stages = {}
+    for shape in SHAPES:
+        for x in (summaries.get(shape) or {}).get("stages", []):
+            stages.setdefault((x.get("branch"), x.get("omega")), {})[shape] = _num(x.get("theta_com_deg"))
+    lines = ["| branch | Ω (1/s) | " + " | ".join(f"θ_COM {s} (°)" for s in SHAPES) + " | disks < compound < squares |",
+             "|---|---:|" + "---:|" * len(SHAPES) + "---|"]
+    held = total = 0
+    for (branch, w), th in stages.items():
+        vals = [th.get(s) for s in ("disks", "compound", "squares")]
+        ok = None not in vals and vals[0] < vals[1] < vals[2]
+        total += None not in vals
+        held += bool(ok)
+        lines.append(f"| {branch} | {w:g} | " + " | ".join(_fmt(th.get(s)) for s in SHAPES)
+                     + f" | {'yes' if ok else ('no' if None not in vals else '—')} |")
+    lines += ["", f"The order holds at {held} of {total} stages."]
+    return "\n".join(lines) + "\n"
+
+
 def plot(summaries: dict, path: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -145,7 +165,7 @@ def main(argv=None) -> int:
     if not any(summaries.values()):
         print(f"error: no comparison runs in {out} (make compare, or --run)", file=sys.stderr)
         return 2
-    table = theta_c_table(summaries)
+    table = theta_c_table(summaries) + "\n" + order_table(summaries)
     out.mkdir(parents=True, exist_ok=True)
     (out / "theta_c.md").write_text(table, encoding="utf-8")
     plot(summaries, out / "theta_omega_shapes.png")
