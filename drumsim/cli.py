@@ -34,10 +34,14 @@ class _Group(click.Group):
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
-@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]}, invoke_without_command=True)
 @click.version_option(package_name="drumsim")
-def main():
+@click.pass_context
+def main(ctx):
     """drumsim: rotating drum of non-circular grains (Buchholtz, Pöschel & Tillemans 1995)."""
+    if ctx.invoked_subcommand is None:     # no command: the command list, not a usage error
+        click.echo(ctx.get_help())
+        ctx.exit(0)
 
 
 @main.command()

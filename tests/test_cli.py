@@ -179,3 +179,17 @@ def test_signal_exits_75_and_resume_completes(tmp_path, sig):
     # resuming a finished run is a no-op that succeeds
     r = run_cli("run", "-o", run, "--resume", "--quiet")
     assert r.returncode == 0, r.stderr
+
+
+def test_no_arguments_prints_the_commands():
+    r = run_cli()
+    assert r.returncode == 0, r.stderr
+    for cmd in ("run", "analyze", "sweep"):
+        assert cmd in r.stdout
+
+
+def test_python_dash_m_drumsim():
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "drumsim", "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "sweep" in r.stdout, r.stderr
