@@ -6,15 +6,16 @@ from __future__ import annotations
 import sys
 import time
 
-from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+
+from .console import kernels_cached, make_console
 
 
 class Reporter:
     def __init__(self, quiet=False, console=None):
         self.quiet = quiet
-        self.console = console or Console(stderr=False)
+        self.console = console or make_console(stderr=False)
         self.tty = self.console.is_terminal
         self._bar = None
         self._task = None
@@ -29,6 +30,9 @@ class Reporter:
         if self.quiet:
             return
         sim = run.sim
+        if not kernels_cached():
+            self.console.print("compiling the kernels (the first run of this drumsim source; about a minute, "
+                               "cached afterwards) …")
         total_t = sim.total_steps * sim.dt
         self.console.print(f"drumsim: {sim.scenario.n_grains} grains ({sim.cfg['grains.shape']}), "
                            f"{sim.n} bodies, δt = {sim.dt:g} s, {total_t:.3g} s simulated in "

@@ -182,6 +182,8 @@ class Run:
             self.checkpoint()
         t_start = wallclock.perf_counter()
         step_start = sim.step
+        first_chunk = True
+        t_begin, step_begin = t_start, step_start
         while sim.step < sim.total_steps:   # settling may end early and shorten the schedule
             total = sim.total_steps
             seg_end = next(s.end for s in sim.schedule if sim.step < s.end)
@@ -192,6 +194,9 @@ class Run:
                 sim.advance(nxt - sim.step)
             except FloatingPointError as exc:
                 self.fail(str(exc))
+            if first_chunk:   # the rate (and the ETA) counts from here: the first chunk compiles
+                first_chunk = False
+                t_start, step_start = wallclock.perf_counter(), sim.step
             if sim.step % self.every_sample == 0 or sim.step == total:
                 self._sample()
             if sim.step % self.every_frame == 0 or sim.step == total:
@@ -211,8 +216,8 @@ class Run:
         self.checkpoint(done=True)
         fault("final:checkpoint")
         self.writer.finalize()
-        self.wall_seconds = wallclock.perf_counter() - t_start
-        self.steps_run = sim.step - step_start
+        self.wall_seconds = wallclock.perf_counter() - t_begin
+        self.steps_run = sim.step - step_begin
 
 
 def _check_run_dir(run_dir: Path):

@@ -1134,9 +1134,9 @@ def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None =
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
         raise InputError(f"--scheduler: not an address: {scheduler!r}")
     if console is None:
-        from rich.console import Console
+        from drumsim.console import make_console
 
-        console = Console()
+        console = make_console()
     from rich.markup import escape
 
     out = Path(out_dir) if out_dir is not None else Path("results") / "sweeps" / sweep.name

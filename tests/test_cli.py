@@ -193,3 +193,23 @@ def test_python_dash_m_drumsim():
     import sys
     r = subprocess.run([sys.executable, "-m", "drumsim", "--help"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "sweep" in r.stdout, r.stderr
+
+
+def test_output_that_is_not_a_terminal_is_full_width(tmp_path):
+    """Under Make, Slurm or | tee rich must not cut the tables at 80 columns."""
+    run = tmp_path / "run"
+    r = run_cli("run", TINY, "-o", run, "--set", "schedule.stage_time=0.004")
+    assert r.returncode == 0, r.stderr
+    assert any(len(line) > 80 for line in r.stdout.splitlines())     # the start line, unwrapped
+    r = run_cli("analyze", run, "--no-figures")
+    assert r.returncode == 0, r.stderr
+    assert "avalanches" in r.stdout and "aval…" not in r.stdout
+
+
+def test_kernels_cached_reads_the_numba_cache(tmp_path, monkeypatch):
+    from drumsim.console import kernels_cached
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert kernels_cached() is False
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "k.nbi").write_bytes(b"")
+    assert kernels_cached() is True

@@ -456,8 +456,8 @@ def analyze_run(run_dir, figures=True, movie=None, console=None, *, xdmf=True,
 
         write_xdmf(run_dir)
     if console is None:
-        from rich.console import Console
+        from drumsim.console import make_console
 
-        console = Console()
+        console = make_console()
     _print_table(analysis, summary, console)
     return summary
