@@ -241,17 +241,24 @@ def figures(groups, keys, out: Path, converge=None):
     for k in xs:
         ps = groups[k]
         n_st = min(len(p["stages"]) for p in ps)
-        w = [ps[0]["stages"][j]["omega"] for j in range(n_st)]
-        th = [agg([p["stages"][j]["theta_com_2"] for p in ps]) for j in range(n_st)]
-        sg = [agg([p["stages"][j]["sigma_0"] for p in ps]) for j in range(n_st)]
-        sm = [agg([p["stages"][j]["sigma_mid"] for p in ps]) for j in range(n_st)]
         lab = ", ".join(f"{kk.split('.')[-1]} = {v:g}" for kk, v in zip(keys, k))
-        line = ax[0].errorbar(w, [v[0] for v in th], yerr=[v[1] if np.isfinite(v[1]) else 0 for v in th],
-                              marker="o", capsize=3, label=lab)
-        ax[1].errorbar(w, [v[0] for v in sg], yerr=[v[1] if np.isfinite(v[1]) else 0 for v in sg], marker="o",
-                       capsize=3, color=line[0].get_color(), label=f"{lab}: f→")
-        ax[1].errorbar(w, [v[0] for v in sm], yerr=[v[1] if np.isfinite(v[1]) else 0 for v in sm], marker="s",
-                       ls="--", capsize=3, color=line[0].get_color(), mfc="none", label=f"{lab}: midline")
+        color = None
+        for branch, mfc in (("up", None), ("down", "none")):
+            js = [j for j in range(n_st) if ps[0]["stages"][j]["branch"] == branch]
+            if not js:
+                continue
+            w = [ps[0]["stages"][j]["omega"] for j in js]
+            th = [agg([p["stages"][j]["theta_com_2"] for p in ps]) for j in js]
+            sg = [agg([p["stages"][j]["sigma_0"] for p in ps]) for j in js]
+            sm = [agg([p["stages"][j]["sigma_mid"] for p in ps]) for j in js]
+            e = lambda v: [x[1] if np.isfinite(x[1]) else 0 for x in v]  # noqa: E731
+            line = ax[0].errorbar(w, [v[0] for v in th], yerr=e(th), marker="o", capsize=3, color=color,
+                                  mfc=mfc, ls="-" if branch == "up" else "--", label=f"{lab}, {branch}")
+            color = line[0].get_color()
+            ax[1].errorbar(w, [v[0] for v in sg], yerr=e(sg), marker="o", capsize=3, color=color, mfc=mfc,
+                           ls="-" if branch == "up" else "--", label=f"{lab}, {branch}: f→")
+            ax[1].errorbar(w, [v[0] for v in sm], yerr=e(sm), marker="s", ls=":", capsize=3, color=color,
+                           mfc="none", label=f"{lab}, {branch}: midline")
     ax[0].set_xlabel("Ω (1/s)")
     ax[0].set_ylabel("θ_COM, 2nd half of stage (°)")
     ax[0].legend(fontsize=8)
