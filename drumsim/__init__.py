@@ -41,6 +41,10 @@ from .config import Config, load_config  # noqa: E402,F401
 from .errors import BlowUp, InputError, Interrupted, RunFailed  # noqa: E402,F401
 
 
+def __dir__():
+    return sorted(list(globals()) + ["Simulation"])
+
+
 def __getattr__(name):
     # Simulation pulls in the Numba kernels; import it lazily so `drumsim --help` stays fast.
     if name == "Simulation":

@@ -165,8 +165,37 @@ class Simulation:
     @classmethod
     def from_config(cls, path=None, overrides: dict | None = None, threads: int | None = None,
                     check_stability: bool = True, parallel: bool | None = None) -> "Simulation":
+        """A Simulation of a TOML scenario (None: the built-in demo) with ``--set``-style overrides
+        {dotted key: value}; ``time.dt = "auto"`` is resolved to a number."""
         return cls(load_config(path, overrides), threads=threads, check_stability=check_stability,
                    parallel=parallel)
+
+    @classmethod
+    def from_run(cls, run_dir, threads: int | None = None) -> "Simulation":
+        """The state of a run directory's last checkpoint, to inspect it or to go on in a notebook
+        (``sim.run(...)`` writes nothing into the run). The checkpoint is validated first, as a
+        ``--resume`` validates it; the thread path the run used is kept."""
+        from pathlib import Path
+
+        from .io.checkpoint import read_checkpoint
+        from .runner import CHECKPOINT, read_run_config
+
+        run_dir = Path(run_dir)
+        cfg = read_run_config(run_dir)
+        arrays, attrs = read_checkpoint(run_dir / CHECKPOINT)
+        parallel = attrs.get("parallel")
+        if not isinstance(parallel, bool):
+            raise InputError(f"{run_dir / CHECKPOINT}: attribute 'parallel' = {parallel!r}; allowed true or false")
+        sim = cls(cfg, threads=threads, parallel=parallel)
+        sim.validate_checkpoint(arrays, attrs, where=str(run_dir / CHECKPOINT))
+        sim.restore(arrays, int(attrs["step"]), int(attrs.get("settle_steps", -1)))
+        return sim
+
+    def __repr__(self) -> str:
+        sc = self.scenario
+        return (f"<drumsim.Simulation: {sc.n_grains} {self.cfg['grains.shape']} grains, {self.n} bodies, "
+                f"D = {2 * sc.drum_radius:g} cm, t = {self.time:.4g} of {self.total_steps * self.dt:.4g} s, "
+                f"Ω = {self.omega:g} 1/s, δt = {self.dt:g} s>")
 
     def _start_gear(self):
         """r2 from the forces at the current positions and velocities; r3..r5 = 0 (DESIGN §1)."""

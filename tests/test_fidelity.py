@@ -288,3 +288,25 @@ def test_sigma_flow_windowed():
     assert sigma_flow_windowed(t, fast, 0.1) < 0.02                # averaged away
     assert sigma_flow_windowed(t, slow, 0.1) == pytest.approx(0.5, rel=0.05)   # kept
     assert math.isnan(sigma_flow_windowed(t[:50], fast[:50], 0.1))  # less than two windows
+
+
+# ------------------------------------------------------------------ the API in a notebook
+
+def test_from_run_continues_a_stopped_run_bit_for_bit(tmp_path):
+    """Simulation.from_run(RUN) at its checkpoint, then n steps, equals the run itself n steps on."""
+    run = tmp_path / "run"
+    r = run_cli("run", TINY, "-o", run, "--quiet", "--set", "output.checkpoint_interval=0.04",
+                "--set", "schedule.stage_time=0.02")
+    assert r.returncode == 0, r.stderr
+    sim = Simulation.from_run(run)
+    assert sim.step == sim.total_steps            # the finished run's last checkpoint
+    straight = Simulation.from_config(TINY, overrides={"output.checkpoint_interval": 0.04,
+                                                       "schedule.stage_time": 0.02}, threads=1)
+    straight.run(steps=sim.step)
+    assert straight.gear.tobytes() == sim.gear.tobytes()
+    assert "grains" in repr(sim) and "δt" in repr(sim)
+
+
+def test_simulation_is_listed_by_dir():
+    import drumsim
+    assert "Simulation" in dir(drumsim) and drumsim.Simulation is Simulation
