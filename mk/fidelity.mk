@@ -38,3 +38,20 @@ paper-dt: $(STAMP)
 restitution: $(STAMP)
 	NUMBA_NUM_THREADS=1 $(PY) scripts/stability_study.py --skip gear density free collisions bed \
 	  --restitution 2 4 6 12 25
+
+# The three models over seeds 1–3 (seed 1 is `make compare`; the squares' seeds 2–3 are the protocol
+# sweep's), and the per-stage order disks < compound < squares over all of them.
+COMPARE_SEED_RUNS := $(foreach s,2 3,$(foreach m,disks compound,results/compare-seeds/$(m)-seed$(s)/analysis/summary.json))
+
+results/compare-seeds/%/analysis/summary.json: | $(STAMP)
+	m=$$(echo $* | sed 's/-seed.*//'); s=$$(echo $* | sed 's/.*-seed//'); \
+	NUMBA_NUM_THREADS=1 $(DRUMSIM) run configs/compare/$$m.toml -o results/compare-seeds/$* --set seed=$$s --quiet \
+	  || NUMBA_NUM_THREADS=1 $(DRUMSIM) run -o results/compare-seeds/$* --resume --quiet; \
+	$(DRUMSIM) analyze results/compare-seeds/$* --no-figures
+
+.PHONY: compare-seeds
+compare-seeds: compare $(COMPARE_SEED_RUNS)
+	$(DRUMSIM) sweep configs/sweeps/protocol.toml -j 2
+	$(PY) scripts/compare.py --out results/compare \
+	  $(foreach s,2 3,--seeds disks=results/compare-seeds/disks-seed$(s) compound=results/compare-seeds/compound-seed$(s)) \
+	  --seeds $(foreach d,$(wildcard results/sweeps/protocol/points/seed=2-*) $(wildcard results/sweeps/protocol/points/seed=3-*),squares=$(d))

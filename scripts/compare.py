@@ -103,6 +103,42 @@ def order_table(summaries: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def seeds_order_table(runs: dict) -> str:
+    """θ_COM per stage, mean ± standard error over each model's runs (seeds), and whether
+    disks < compound < squares holds at that stage, and within the errors."""
+    import numpy as np
+
+    per = {}
+    for shape, dirs in runs.items():
+        for d in dirs:
+            for x in load_summary(Path(d)).get("stages", []):
+                per.setdefault((x.get("branch"), x.get("omega")), {}).setdefault(shape, []).append(
+                    _num(x.get("theta_com_deg")))
+    lines = ["| branch | Ω (1/s) | " + " | ".join(f"θ_COM {s} (°)" for s in ("disks", "compound", "squares"))
+             + " | order holds |", "|---|---:|---:|---:|---:|---|"]
+    held = within = total = 0
+    for (branch, w), by in per.items():
+        m = {}
+        for shape in ("disks", "compound", "squares"):
+            v = np.array([x for x in by.get(shape, []) if x is not None])
+            m[shape] = (v.mean(), v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else 0.0) if v.size else None
+        if None in m.values():
+            continue
+        (d, sd), (c, sc), (q, sq) = m["disks"], m["compound"], m["squares"]
+        ok = d < c < q
+        # within the errors: no pair in the wrong order by more than its combined standard error
+        ok_err = (c - d) > -np.hypot(sd, sc) and (q - c) > -np.hypot(sc, sq)
+        total += 1
+        held += ok
+        within += ok_err
+        lines.append(f"| {branch} | {w:g} | {d:.1f} ± {sd:.1f} | {c:.1f} ± {sc:.1f} | {q:.1f} ± {sq:.1f} | "
+                     f"{'yes' if ok else ('within the errors' if ok_err else 'no')} |")
+    n = {k: len(v) for k, v in runs.items()}
+    lines += ["", f"Runs per model: {n}. The order holds at {held} of {total} stages, and within one "
+              f"combined standard error at {within} of {total}."]
+    return "\n".join(lines) + "\n"
+
+
 def plot(summaries: dict, path: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -151,6 +187,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for --run (TOML value), as drumsim run --set")
     ap.add_argument("--threads", type=int, default=None, help="Numba threads for --run")
+    ap.add_argument("--seeds", nargs="*", action="extend", default=[], metavar="SHAPE=RUN",
+                    help="more analysed runs of a model (other seeds); adds the per-stage order over all of them")
     a = ap.parse_args(argv)
     out = Path(a.out)
     if a.run:
@@ -168,6 +206,17 @@ def main(argv=None) -> int:
     table = theta_c_table(summaries) + "\n" + order_table(summaries)
     out.mkdir(parents=True, exist_ok=True)
     (out / "theta_c.md").write_text(table, encoding="utf-8")
+    if a.seeds:
+        runs = {shape: [out / shape] for shape in SHAPES if summaries.get(shape)}
+        for item in a.seeds:
+            shape, _, d = item.partition("=")
+            if shape not in SHAPES or not d:
+                print(f"error: --seeds {item!r}: expected SHAPE=RUN with SHAPE one of {', '.join(SHAPES)}",
+                      file=sys.stderr)
+                return 2
+            runs.setdefault(shape, []).append(Path(d))
+        table += "\n" + seeds_order_table(runs)
+        (out / "theta_c.md").write_text(table, encoding="utf-8")
     plot(summaries, out / "theta_omega_shapes.png")
     print(table, end="")
     print(f"wrote {out / 'theta_omega_shapes.png'} and {out / 'theta_c.md'}")
