@@ -61,9 +61,11 @@ class Reporter:
             if now - self._last_line >= 30.0 or sim.step == sim.total_steps:
                 self._last_line = now
                 frac = sim.step / sim.total_steps
-                eta = (sim.total_steps - sim.step) / steps_per_s if steps_per_s > 0 else float("inf")
+                # no rate yet (the first, compiling chunk is not counted): no ETA either
+                rate = f"{steps_per_s:.0f} steps/s" if steps_per_s > 0 else "measuring steps/s"
+                eta = f"{(sim.total_steps - sim.step) / steps_per_s:.0f} s" if steps_per_s > 0 else "—"
                 print(f"t = {sim.time:.3f} s ({100 * frac:.1f} %), stage {seg_stage}, Ω = {sim.omega:.2f} 1/s, "
-                      f"{steps_per_s:.0f} steps/s, ETA {eta:.0f} s", file=sys.stdout, flush=True)
+                      f"{rate}, ETA {eta}", file=sys.stdout, flush=True)
 
     def stop(self):
         if self._bar is not None:
