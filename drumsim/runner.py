@@ -23,8 +23,7 @@ import numpy as np
 from . import __version__
 from .config import Config, config_from_text, load_config
 from .errors import EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Interrupted, RunFailed
-from .io.rundir import (OUTPUTS, RunLock, ensure_space, existing_outputs, fault, remove_leftovers,
-                        remove_outputs)
+from .io.rundir import RunLock, ensure_space, existing_outputs, fault, remove_leftovers, remove_outputs
 from .observables import NAMES, SHAPES, UNITS
 
 CHECKPOINT = "checkpoint.h5"
@@ -284,25 +283,23 @@ def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool
 def finish_consolidation(run: "Run") -> str | None:
     """A run whose checkpoint says done but whose trajectory.h5 still points into segments/ (a kill
     or a crash during the last write): consolidate it now. Returns what was done, or None."""
-    from .io.h5md import SEGMENTS, TrajectoryWriter
-
-    d = run.dir
-    writer_probe = run.dir / "trajectory.h5"
     import h5py
-    final = False
+
+    from .io.h5md import LAYOUT_ATTR, SEGMENTS, TRAJECTORY
+
+    traj = run.dir / TRAJECTORY
     try:
-        with h5py.File(writer_probe, "r") as f:
-            final = f.attrs.get("drumsim_layout") == "final"
-    except OSError:
+        with h5py.File(traj, "r") as f:
+            final = f.attrs.get(LAYOUT_ATTR) == "final"
+    except OSError:      # missing or unreadable: rebuilt from the segments
         final = False
     if not final:
         run.open_writer()
         run.writer.finalize()
-        return f"finished the consolidation of {writer_probe}"
-    if (d / SEGMENTS).is_dir():
-        import shutil
-        shutil.rmtree(d / SEGMENTS)
-        return f"removed the segments left beside the consolidated {writer_probe}"
+        return f"finished the consolidation of {traj}"
+    if (run.dir / SEGMENTS).is_dir():
+        shutil.rmtree(run.dir / SEGMENTS)
+        return f"removed the segments left beside the consolidated {traj}"
     return None
 
 

@@ -468,7 +468,6 @@ class Simulation:
             raise InputError(f"{where}: nl_int[0] (listed pairs) = {count}; allowed 0 … {len(self.nb.pairs)}")
         if builds < 0 or over < 0:
             raise InputError(f"{where}: nl_int[2:4] = {builds}, {over}; must be >= 0")
-        total = self.total_steps
         ints = {"step": (0, None), "n_segments": (0, 10 ** 9), "threads": (1, 1024), "seed": (0, None),
                 "settle_steps": (-1, self.schedule[0].end if self.schedule[0].stage < 0 else 0)}
         for name, (lo, hi) in ints.items():

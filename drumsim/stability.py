@@ -153,8 +153,8 @@ def checked_stability_report(cfg, sc) -> dict:
                          f"{cfg['beams.gamma']:g}, contact.Y = {cfg['contact.Y']:g}, grains.density = "
                          f"{cfg['grains.density']:g} and time.dt = {cfg['time.dt']:g}") from None
     if not (math.isfinite(rep["dt_max"]) and rep["dt_max"] > 0):
-        raise InputError(f"the stability analysis finds no stable step for these parameters (beams.E, beams.I, "
-                         f"beams.gamma, contact.Y, grains.density)")
+        raise InputError("the stability analysis finds no stable step for these parameters (beams.E, beams.I, "
+                         "beams.gamma, contact.Y, grains.density)")
     return rep
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import DRUMSIM, TINY, TINY_SCHEDULE, run_cli, set_args
-from test_restart import assert_bitwise, checkpoint_step, compare_runs, datasets, read_checkpoint
+from test_restart import checkpoint_step, compare_runs, read_checkpoint
 
 # tiny: settle 1000 + relax 1000 + 3 stages of 1000 steps, checkpoints every 1000 steps
 SHORT = set_args(TINY_SCHEDULE)
@@ -116,8 +116,8 @@ def test_a_second_writer_is_refused_naming_the_owner_and_a_stale_lock_is_taken_o
         p.wait()
     # the owner is dead, its lock file still names it: the next writer takes over and says so
     assert f"pid {p.pid}" in (run / ".drumsim.lock").read_text()
-    r = run_cli("run", "-o", run, "--resume", "--quiet", *set_args({}))
-    assert r.returncode in (0, 75) or r.returncode == 0, r.stderr
+    r = run_cli("run", "-o", run, "--resume", "--quiet")
+    assert r.returncode == 0, r.stderr
     assert "took over the lock" in r.stderr and f"pid {p.pid}" in r.stderr
 
 
@@ -238,11 +238,10 @@ def test_resume_removes_leftovers(tmp_path):
     (run / "trajectory.h5.tmp").write_bytes(b"partial")
     (run / "segments" / "seg-000999.h5.tmp").write_bytes(b"partial")
     (run / "segments" / "seg-000999.h5").write_bytes(b"orphan")
-    r = run_cli("run", "-o", run, "--resume", "--quiet", *set_args({}))
-    assert r.returncode in (0, 75), r.stderr
-    assert not list(run.glob("*.tmp")) and not list((run / "segments").glob("*.tmp")) \
-        if (run / "segments").exists() else not list(run.glob("*.tmp"))
-    assert not (run / "segments" / "seg-000999.h5").exists()
+    r = run_cli("run", "-o", run, "--resume", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert not list(run.glob("*.tmp"))
+    assert not (run / "segments").exists()        # consolidated: no segment, orphan or partial, is left
 
 
 # ------------------------------------------------------------------ 6. sweeps stop cleanly

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["link_strain", "BedStrain", "bed_strain_of_frame"]
+__all__ = ["link_strain", "BedStrain"]
 
 
 def link_strain(position, link_ij, rest_length):
@@ -59,20 +59,3 @@ class BedStrain:
         return {k: getattr(self, k) for k in ("mean_compression", "max_compression", "p99_compression",
                                               "max_extension", "n_links")}
 
-
-def bed_strain_of_frame(run_dir, time: float) -> BedStrain:
-    """The link strain of a run's frame nearest to ``time`` (s). The links come from the run's own
-    scenario, rebuilt from its config.toml (the seed makes it the same), positions from the frame."""
-    from pathlib import Path
-
-    from ..config import config_from_text
-    from ..scenario import build
-    from .reader import open_run
-
-    run_dir = Path(run_dir)
-    cfg = config_from_text((run_dir / "config.toml").read_text(encoding="utf-8"))
-    sc = build(cfg, np.random.default_rng(cfg["seed"]))
-    run = open_run(run_dir)
-    k = int(np.argmin(np.abs(run.frame_time - time)))
-    pos = run.read_frames(k, k + 1, names=("position",))["position"][0]
-    return BedStrain().compute(pos, sc.link_ij, sc.link_par[:, 5], sc.grain)
