@@ -178,36 +178,44 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
 def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding boxes overlap: their
     indices into cand[0:m] and their vertices, centroids and sizes into columns 0..m−1 of X (rows
-    as in forces.contacts.contact_forces_soa). Returns m. Keeps the pair order."""
+    as in forces.contacts.contact_forces_soa). Returns m. Keeps the pair order.
+
+    Two passes: the box test compacts the passing indices without a branch, then their data are
+    gathered. Bounding boxes are tighter than the list's circles for triangles, and about half of
+    the listed pairs stop here, at random: as a branch the test is mispredicted every other pair
+    once the list is too long for the predictor to learn its pattern (11.7 against 6.1 ns per
+    listed pair at 53,000 pairs; docs/PERFORMANCE.md).
+    """
     C = SOA_STRIDE
     m = 0
     for k in range(lo, hi):
         a = pairs[k, 0]
         b = pairs[k, 1]
-        # bounding boxes are tighter than the list's circles for triangles: half the listed pairs
-        # stop here (a branch-free compaction measured slower: it loads every pair twice)
-        if (box[a, 2] > box[b, 3] or box[b, 2] > box[a, 3] or box[a, 4] > box[b, 5]
-                or box[b, 4] > box[a, 5]):
-            continue
+        miss = ((box[a, 2] > box[b, 3]) | (box[b, 2] > box[a, 3]) | (box[a, 4] > box[b, 5])
+                | (box[b, 4] > box[a, 5]))
         cand[m] = k
-        X[m] = wv[a, 0, 0]
-        X[C + m] = wv[a, 0, 1]
-        X[2 * C + m] = wv[a, 1, 0]
-        X[3 * C + m] = wv[a, 1, 1]
-        X[4 * C + m] = wv[a, 2, 0]
-        X[5 * C + m] = wv[a, 2, 1]
-        X[6 * C + m] = wv[b, 0, 0]
-        X[7 * C + m] = wv[b, 0, 1]
-        X[8 * C + m] = wv[b, 1, 0]
-        X[9 * C + m] = wv[b, 1, 1]
-        X[10 * C + m] = wv[b, 2, 0]
-        X[11 * C + m] = wv[b, 2, 1]
-        X[12 * C + m] = gear[0, a, 0]
-        X[13 * C + m] = gear[0, a, 1]
-        X[14 * C + m] = gear[0, b, 0]
-        X[15 * C + m] = gear[0, b, 1]
-        X[16 * C + m] = min(size[a], size[b])
-        m += 1
+        m += 0 if miss else 1
+    for i in range(m):
+        k = cand[i]
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        X[i] = wv[a, 0, 0]
+        X[C + i] = wv[a, 0, 1]
+        X[2 * C + i] = wv[a, 1, 0]
+        X[3 * C + i] = wv[a, 1, 1]
+        X[4 * C + i] = wv[a, 2, 0]
+        X[5 * C + i] = wv[a, 2, 1]
+        X[6 * C + i] = wv[b, 0, 0]
+        X[7 * C + i] = wv[b, 0, 1]
+        X[8 * C + i] = wv[b, 1, 0]
+        X[9 * C + i] = wv[b, 1, 1]
+        X[10 * C + i] = wv[b, 2, 0]
+        X[11 * C + i] = wv[b, 2, 1]
+        X[12 * C + i] = gear[0, a, 0]
+        X[13 * C + i] = gear[0, a, 1]
+        X[14 * C + i] = gear[0, b, 0]
+        X[15 * C + i] = gear[0, b, 1]
+        X[16 * C + i] = min(size[a], size[b])
     return m
 
 

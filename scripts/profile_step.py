@@ -24,6 +24,7 @@ def _args():
     ap.add_argument("--reps", type=int, default=2000)
     ap.add_argument("--warm", type=float, default=0.5, help="simulated seconds before timing")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--run", help="profile the last checkpoint of this run directory instead")
     return ap.parse_args()
 
 
@@ -94,8 +95,11 @@ def main():
     over = {"grains.n_grains": 250, "schedule.omega_min": 0.5, "schedule.omega_max": 0.5,
             "schedule.branches": "up", "schedule.settle_time": 0.3, "schedule.relax_time": 0.2,
             "schedule.stage_time": 100.0, "time.dt": 2e-5}
-    sim = Simulation.from_config(ROOT / "configs" / "paper.toml", overrides=over, threads=args.threads)
-    sim.run(int(round(args.warm / 2e-5)))
+    if args.run:
+        sim = Simulation.from_run(args.run, threads=args.threads)
+    else:
+        sim = Simulation.from_config(ROOT / "configs" / "paper.toml", overrides=over, threads=args.threads)
+        sim.run(int(round(args.warm / 2e-5)))
     b = sim.nb
     reps = args.reps
     sim.advance(10)
