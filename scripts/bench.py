@@ -1,20 +1,31 @@
 #!/usr/bin/env python3
-"""Benchmark (``make bench``): drumsim against the LAMMPS peer in the same run (issue 2 §9, 4 §4).
+"""Benchmark (``make bench``): drumsim against the LAMMPS peers, side by side in the same rounds.
 
-Case: 250 grains of P uniform in [0.1, 0.2] cm in the D = 4 cm drum, Ω = 0.5 1/s, δt = 2e-5 s.
-Warm-up (untimed): the placed rows settle for 0.3 s and the drum turns for 0.2 s, and the kernels are
-compiled. Timed: 20,000 steps on 1 and on 2 Numba threads. Then the peer
-``../shared/peers/lammps_drum.py --shape squares --N 250`` (and ``--shape disks`` for the disk model)
-runs in the same invocation, and the ratio is printed. Ends with one ``BENCH`` line per case in the
-peers' format (DESIGN §7).
+Cases (``--cases``; each at Ω = 0.5 1/s, grains of P uniform in [0.1, 0.2] cm):
 
-    python scripts/bench.py [--steps 20000] [--repeat 5] [--threads 1 2] [--no-peer] [--shapes squares disks]
+    legacy     250 grains, D = 4 cm, 25 g/cm², δt = 2e-5 s: the bench before the fidelity study
+               (0.3 s of settling and 0.2 s of spin-up), for continuity
+    n250       250 grains, D = 4.62 cm  } the default grains (4 g/cm², δt = "auto" = 6.4e-6 s),
+    n1000      1,000 grains, D = 9.25 cm } D grown with √N so that the fill stays 0.5, the wall
+    n2000      2,000 grains, D = 13.1 cm } ring grown with D; settled until at rest, then 0.2 s turning
+    disks      250 disks, D = 4 cm, δt = 2e-5 s (configs/compare/disks.toml), against LAMMPS disks
+    compound   250 compound grains, the same drum and δt, against LAMMPS disks
 
-The cases and the peer are timed in --repeat rounds, each round running every case and then the
-peer once, so that the two meet the same machine: the one this was written on swings by 20–30 %
-between identical runs minutes apart (other tenants; the SIMD-bound squares kernels more than
-LAMMPS's scalar code). Reported: the fastest round of each (BENCH/PEER lines) and, per round, the
-ratio drumsim / peer, with their median.
+Every case's starting state is computed once and kept in ~/.cache/drumsim/bench/ (keyed by the
+resolved configuration), so a bench run times steps, not settling. The peer,
+``../shared/peers/lammps_drum.py --shape squares|disks --N … --drum-d … --dt … --density …``, has no
+such cache: it settles its own bed each round (0.3 s of simulated time, spin-up 0.02 s).
+
+A round times every case on each ``--threads`` count (each a fresh process, so that Numba's thread
+count is set before it starts; wall-clock over ``steps`` steps after 200 warm steps) and then runs
+the peer once, so that both meet the same machine (identical runs on the 2-vCPU machine this was
+written on differ by 20–30 % minutes apart). Reported: per round the ratio drumsim / peer; per case
+the best and the median round, and the BENCH lines (DESIGN §7, docs/PERFORMANCE.md) with N, δt,
+steps/s, triangle- (or particle-) steps/s and ns per triangle-step (bodies of the grains only, as the
+peers count).
+
+    python scripts/bench.py [--cases legacy n250 n1000 n2000 disks compound] [--rounds 3]
+                            [--threads 1 2] [--steps-scale 1.0] [--no-peer]
 
 The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
 ~/.cache/drumsim/peers-venv/bin/python (``make peers-venv`` creates it).
@@ -23,8 +34,12 @@ The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import math
 import os
 import re
+import statistics
 import subprocess
 import sys
 import time
@@ -33,74 +48,144 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PEERS = ROOT.parent / "shared" / "peers"
 DEFAULT_PEER_PY = Path.home() / ".cache" / "drumsim" / "peers-venv" / "bin" / "python"
+CACHE = Path(os.environ.get("DRUMSIM_BENCH_CACHE", Path.home() / ".cache" / "drumsim" / "bench"))
+
+OMEGA = 0.5            # 1/s
+SPINUP = 0.2           # s of turning after the bed is at rest, before timing
+D0, N0, WALL0 = 4.0, 187, 56   # the paper's drum: fill 0.5 holds 187 grains, 56 wall elements
+WARM_STEPS = 200
 
 
-def bench_case(shape: str, threads: int, steps: int, n_grains: int = 250, repeat: int = 3) -> dict:
-    """Time ``steps`` steps of the warmed-up drum on ``threads`` Numba threads in a fresh process
-    (so the thread count is set before Numba starts), ``repeat`` times in a row. Returns the parsed
-    BENCH fields of the fastest repetition and all repetitions' steps/s."""
-    code = f"""
-import time, numba
+def _grown(n: int) -> dict:
+    """The default drum grown to n grains at the same fill: D ∝ √N, wall elements ∝ D."""
+    d = round(D0 * math.sqrt(n / N0), 2)
+    return {"grains.n_grains": n, "drum.diameter": d, "drum.wall_elements": int(round(WALL0 * d / D0))}
+
+
+_TURN = {"schedule.omega_min": OMEGA, "schedule.omega_max": OMEGA, "schedule.branches": "up",
+         "schedule.relax_time": SPINUP, "schedule.stage_time": 1000.0}
+CASES = {
+    "legacy": dict(shape="squares", config="paper.toml", steps=20000, peer="squares",
+                   over={**_TURN, "grains.n_grains": 250, "grains.density": 25.0, "time.dt": 2e-5,
+                         "schedule.settle_time": 0.3, "schedule.settle_speed": 0.0,
+                         "run.max_bed_strain": 1.0}),
+    "n250": dict(shape="squares", config="paper.toml", steps=20000, peer="squares", over={**_TURN, **_grown(250)}),
+    "n1000": dict(shape="squares", config="paper.toml", steps=5000, peer="squares", over={**_TURN, **_grown(1000)}),
+    "n2000": dict(shape="squares", config="paper.toml", steps=2500, peer="squares", over={**_TURN, **_grown(2000)}),
+    "disks": dict(shape="disks", config="compare/disks.toml", steps=20000, peer="disks",
+                  over={**_TURN, "grains.n_grains": 250, "schedule.settle_time": 0.3,
+                        "schedule.settle_speed": 0.0}),
+    "compound": dict(shape="compound", config="compare/compound.toml", steps=20000, peer="disks",
+                     over={**_TURN, "grains.n_grains": 250, "schedule.settle_time": 0.3,
+                           "schedule.settle_speed": 0.0}),
+}
+
+# the child process: build the case, take its starting state from the cache (or make it), time
+CHILD = r"""
+import hashlib, json, sys, time
+from pathlib import Path
+import numba, numpy as np
+from drumsim.config import load_config
 from drumsim.simulation import Simulation
-over = {{"grains.shape": {shape!r}, "grains.n_grains": {n_grains}, "schedule.omega_min": 0.5,
-        "schedule.omega_max": 0.5, "schedule.branches": "up", "schedule.settle_time": 0.3,
-        "schedule.relax_time": 0.2, "schedule.stage_time": 100.0, "time.dt": 2e-5}}
-if {shape!r} != "squares":
-    over["drum.wall_elements"] = 80   # the disk models' wall: touching disks of 0.15 cm
-sim = Simulation.from_config("{ROOT / 'configs' / 'paper.toml'}", overrides=over, threads={threads})
-sim.run(int(round(0.5 / 2e-5)))          # settle + spin-up, compiles the kernels
-walls = []
-for _ in range({repeat}):
+
+config, over, steps, threads, cache = sys.argv[1], json.loads(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), Path(sys.argv[5])
+cfg = load_config(config, over)
+key = hashlib.sha256(cfg.to_toml().encode()).hexdigest()[:16]
+path = cache / f"{key}.npz"
+sim = Simulation(cfg, threads=threads, parallel=threads > 1)
+if path.exists():
+    z = np.load(path)
+    arrays = {k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}
+    sim.restore(arrays, int(z["step"]), int(z["settle_steps"]))
+    made = False
+else:
     t0 = time.perf_counter()
-    sim.run({steps})
-    walls.append(time.perf_counter() - t0)
-bodies = int((sim.scenario.grain >= 0).sum())
-print(f"RESULT {{min(walls)}} {{bodies}} {{sim.n}} {{numba.get_num_threads()}}")
-print("WALLS " + " ".join(str(w) for w in walls))
-"""
+    while sim.settle_steps is None:                   # settle (until at rest, or the fixed time)
+        sim.run(steps=max(1, int(round(0.01 / sim.dt))))
+    sim.run(steps=int(round(float(sys.argv[6]) / sim.dt)))   # turning before the timed steps
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, step=sim.step, settle_steps=sim.settle_steps, **sim.checkpoint_arrays())
+    tmp.replace(path)
+    made = time.perf_counter() - t0
+sim.advance(%d)                                       # compiles the kernels, first rebuild
+t0 = time.perf_counter()
+sim.advance(steps)
+wall = time.perf_counter() - t0
+grains = int((sim.grain >= 0).sum())
+print("RESULT " + json.dumps({"wall_s": wall, "grain_bodies": grains, "bodies": sim.n, "dt": sim.dt,
+                              "threads": numba.get_num_threads(), "parallel": sim.parallel,
+                              "pairs": int(sim.nb.nl_int[0]), "made_cache_s": made, "key": key}))
+""" % WARM_STEPS
+
+
+def bench_case(name: str, threads: int, steps: int) -> dict:
+    """Time ``steps`` steps of case ``name`` on ``threads`` Numba threads (1: the serial path, more:
+    the parallel path) in a fresh process. Returns the BENCH fields."""
+    c = CASES[name]
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         cwd=ROOT, check=False)
-    m = re.search(r"RESULT (\S+) (\d+) (\d+) (\d+)", out.stdout)
+    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT / "configs" / c["config"]), json.dumps(c["over"]),
+                          str(steps), str(threads), str(CACHE), str(SPINUP)],
+                         capture_output=True, text=True, env=env, cwd=ROOT, check=False)
+    m = re.search(r"RESULT (.*)", out.stdout)
     if not m:
-        raise RuntimeError(f"benchmark {shape}/{threads} failed:\n{out.stderr[-2000:]}")
-    wall = float(m.group(1))
-    grain_bodies = int(m.group(2))
-    walls = [float(w) for w in re.search(r"WALLS (.*)", out.stdout).group(1).split()]
-    sps = steps / wall
-    unit = "triangle" if shape == "squares" else "particle"
-    return {"name": f"drumsim-{shape}", "N": n_grains, "threads": threads, "steps": steps, "wall_s": wall,
-            "steps_per_s": sps, f"{unit}_steps_per_s": sps * grain_bodies, "bodies": int(m.group(3)),
-            "all_steps_per_s": [steps / w for w in walls]}
+        raise RuntimeError(f"benchmark {name}/threads={threads} failed:\n{out.stderr[-2000:]}")
+    r = json.loads(m.group(1))
+    if r["made_cache_s"]:
+        print(f"# {name}: settled state made in {r['made_cache_s']:.0f} s and cached ({r['key']})", flush=True)
+    sps = steps / r["wall_s"]
+    unit = "triangle" if c["shape"] == "squares" else "particle"
+    return {"name": f"drumsim-{c['shape']}", "case": name, "N": c["over"]["grains.n_grains"], "threads": threads,
+            "steps": steps, "dt": r["dt"], "wall_s": r["wall_s"], "steps_per_s": sps, "unit": unit,
+            "body_steps_per_s": sps * r["grain_bodies"], "ns_per_body_step": 1e9 / (sps * r["grain_bodies"]),
+            "bodies": r["bodies"], "pairs": r["pairs"]}
 
 
 def bench_line(r: dict) -> str:
-    unit = "triangle_steps_per_s" if "triangle_steps_per_s" in r else "particle_steps_per_s"
-    return (f"BENCH {r['name']} N={r['N']} threads={r['threads']} steps={r['steps']} wall_s={r['wall_s']:.4f} "
-            f"steps_per_s={r['steps_per_s']:.1f} {unit}={r[unit]:.4g}")
+    u = r["unit"]
+    return (f"BENCH {r['name']} case={r['case']} N={r['N']} dt={r['dt']:g} threads={r['threads']} steps={r['steps']} "
+            f"wall_s={r['wall_s']:.4f} steps_per_s={r['steps_per_s']:.1f} {u}_steps_per_s={r['body_steps_per_s']:.4g} "
+            f"ns_per_{u}_step={r['ns_per_body_step']:.1f}")
 
 
-def run_peer(shape: str, steps: int, n: int = 250, repeat: int = 3) -> dict | None:
-    """The peer ``repeat`` times; the fastest run's PEER line and all runs' steps/s."""
-    runs = [r for r in (_run_peer_once(shape, steps, n) for _ in range(repeat)) if r]
-    if not runs:
-        return None
-    best = max(runs, key=lambda r: r["steps_per_s"])
-    return {**best, "all_steps_per_s": [r["steps_per_s"] for r in runs]}
+def peer_args(name: str, steps: int) -> list[str]:
+    """The peer's command-line arguments for the same drum, grains, density and δt as case ``name``."""
+    c = CASES[name]
+    o = c["over"]
+    dt = r_dt(name)
+    density = o.get("grains.density", 4.0 if c["shape"] == "squares" else 1.0)
+    args = ["--shape", c["peer"], "--N", str(o["grains.n_grains"]), "--steps", str(steps), "--omega", str(OMEGA),
+            "--dt", f"{dt:g}", "--drum-d", str(o.get("drum.diameter", D0)),
+            "--settle-steps", str(int(round(0.3 / dt))), "--spinup-time", "0.02"]
+    if c["shape"] == "squares":
+        args += ["--density", f"{density:g}"]
+    return args
 
 
-def _run_peer_once(shape: str, steps: int, n: int) -> dict | None:
+_DT = {}
+
+
+def r_dt(name: str) -> float:
+    """δt of case ``name`` as drumsim resolves it ("auto" included)."""
+    if name not in _DT:
+        sys.path.insert(0, str(ROOT))
+        from drumsim.config import load_config
+        c = CASES[name]
+        _DT[name] = load_config(ROOT / "configs" / c["config"], c["over"])["time.dt"]
+    return _DT[name]
+
+
+def run_peer(name: str, steps: int) -> dict | None:
     py = Path(os.environ.get("PEER_PYTHON", DEFAULT_PEER_PY))
     script = PEERS / "lammps_drum.py"
     if not py.exists() or not script.exists():
-        print(f"# peer skipped: {py} or {script} missing (make peers-venv)")
         return None
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run([str(py), str(script), "--shape", shape, "--N", str(n), "--steps", str(steps)],
-                         capture_output=True, text=True, env=env, check=False, timeout=900)
+    out = subprocess.run([str(py), str(script), *peer_args(name, steps)], capture_output=True, text=True, env=env,
+                         check=False, timeout=3600)
     line = next((ln for ln in out.stdout.splitlines() if ln.startswith("PEER")), None)
     if line is None:
-        print(f"# peer {shape} failed: {out.stderr[-500:]}")
+        print(f"# peer for {name} failed: {out.stderr[-500:]}", flush=True)
         return None
     fields = dict(kv.split("=", 1) for kv in line.split()[2:] if "=" in kv)
     return {"line": line, "steps_per_s": float(fields["steps_per_s"])}
@@ -108,48 +193,78 @@ def _run_peer_once(shape: str, steps: int, n: int) -> dict | None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=20000)
-    ap.add_argument("--repeat", type=int, default=5,
-                    help="rounds; each times every case and the peer once, one after the other")
+    ap.add_argument("--cases", nargs="+", default=["legacy", "n250", "n1000", "n2000", "disks", "compound"],
+                    choices=list(CASES))
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds; each times every thread count of a case and then its peer once")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--shapes", nargs="+", default=["squares", "disks"], choices=["squares", "disks", "compound"])
+    ap.add_argument("--steps-scale", type=float, default=1.0, help="multiplies every case's timed steps")
     ap.add_argument("--no-peer", action="store_true")
     a = ap.parse_args(argv)
-    if a.repeat < 1 or a.steps < 1:
-        ap.error(f"--repeat {a.repeat} and --steps {a.steps}: both must be at least 1")
-    print(f"# {time.strftime('%Y-%m-%d %H:%M')} on {os.cpu_count()} cores ({_cpu_name()})")
-    lines = []
-    for shape in a.shapes:
-        peer_shape = "squares" if shape == "squares" else "disks"
-        want_peer = not a.no_peer and shape != "compound"
-        rounds = []       # per round: {threads: result}, peer result
-        for k in range(a.repeat):
-            res = {t: bench_case(shape, t, a.steps, repeat=1) for t in a.threads}
-            peer = run_peer(peer_shape, a.steps, repeat=1) if want_peer else None
+    if a.rounds < 1 or a.steps_scale <= 0 or any(t < 1 for t in a.threads):
+        ap.error(f"--rounds {a.rounds}, --steps-scale {a.steps_scale}, --threads {a.threads}: "
+                 "rounds and threads at least 1, steps-scale > 0")
+    py = Path(os.environ.get("PEER_PYTHON", DEFAULT_PEER_PY))
+    if not a.no_peer and not py.exists():
+        print(f"# peer skipped: {py} missing (make peers-venv)")
+        a.no_peer = True
+    print(f"# {time.strftime('%Y-%m-%d %H:%M %Z')} on {os.cpu_count()} cores ({_cpu_name()}); "
+          f"{a.rounds} rounds; git {_git()}")
+    lines, summary = [], []
+    for name in a.cases:
+        steps = max(100, int(CASES[name]["steps"] * a.steps_scale))
+        peer_name = f"lammps-{CASES[name]['peer']}"
+        rounds = []
+        for k in range(a.rounds):
+            res = {t: bench_case(name, t, steps) for t in a.threads}
+            peer = None if a.no_peer else run_peer(name, steps)
             rounds.append((res, peer))
             msg = ", ".join(f"threads={t} {r['steps_per_s']:.0f}" for t, r in res.items())
             if peer:
-                msg += f"; lammps-{peer_shape} {peer['steps_per_s']:.0f}; ratios " + ", ".join(
+                msg += f"; {peer_name} {peer['steps_per_s']:.0f}; ratios " + ", ".join(
                     f"{r['steps_per_s'] / peer['steps_per_s']:.2f}" for r in res.values())
-            print(f"# round {k + 1} {shape}: {msg}", flush=True)
+            print(f"# round {k + 1} {name}: {msg}", flush=True)
         for t in a.threads:
-            best = max((rd[0][t] for rd in rounds), key=lambda r: r["steps_per_s"])
-            print(f"# drumsim {shape} threads={t}: {best['steps_per_s']:.0f} steps/s, best of {a.repeat} "
-                  f"({best['bodies']} bodies)")
+            runs = [rd[0][t] for rd in rounds]
+            best = max(runs, key=lambda r: r["steps_per_s"])
+            med = statistics.median(r["steps_per_s"] for r in runs)
             lines.append(bench_line(best))
+            row = {"case": name, "threads": t, "best": best["steps_per_s"], "median": med,
+                   "ns_per_body_step": best["ns_per_body_step"], "dt": best["dt"], "N": best["N"]}
+            if t != 1 and 1 in a.threads:
+                row["vs_1_thread"] = statistics.median(rd[0][t]["steps_per_s"] / rd[0][1]["steps_per_s"]
+                                                       for rd in rounds)
+            peers = [rd for rd in rounds if rd[1]]
+            if peers:
+                row["ratio_median"] = statistics.median(rd[0][t]["steps_per_s"] / rd[1]["steps_per_s"] for rd in peers)
+                row["ratio_best"] = best["steps_per_s"] / max(rd[1]["steps_per_s"] for rd in peers)
+            summary.append(row)
         peers = [rd[1] for rd in rounds if rd[1]]
         if peers:
             bp = max(peers, key=lambda r: r["steps_per_s"])
             lines.append(bp["line"])
-            print(f"# lammps-{peer_shape}: {bp['steps_per_s']:.0f} steps/s, best of {len(peers)}")
-            for t in a.threads:
-                per_round = sorted(rd[0][t]["steps_per_s"] / rd[1]["steps_per_s"] for rd in rounds if rd[1])
-                best_t = max(rd[0][t]["steps_per_s"] for rd in rounds)
-                print(f"# ratio drumsim-{shape} threads={t} / lammps-{peer_shape}: best/best "
-                      f"{best_t / bp['steps_per_s']:.2f}, same-round median {per_round[len(per_round) // 2]:.2f}"
-                      f" (rounds {', '.join(f'{x:.2f}' for x in per_round)})")
+            summary.append({"case": name, "peer": peer_name, "best": bp["steps_per_s"],
+                            "median": statistics.median(p["steps_per_s"] for p in peers)})
+    print("# case      threads  δt (s)   steps/s best  median   ns/body-step  vs peer (same-round median, best/best)"
+          "  vs 1 thread")
+    for r in summary:
+        if "peer" in r:
+            print(f"# {r['case']:9s} {r['peer']:>15s}           {r['best']:9.0f} {r['median']:9.0f}")
+            continue
+        ratio = (f"{r['ratio_median']:.2f}, {r['ratio_best']:.2f}" if "ratio_median" in r else "—")
+        vs1 = f"{r['vs_1_thread']:.2f}" if "vs_1_thread" in r else ""
+        print(f"# {r['case']:9s} {r['threads']:7d}  {r['dt']:.2g}  {r['best']:9.0f} {r['median']:9.0f}"
+              f"  {r['ns_per_body_step']:12.1f}   {ratio:>22s}   {vs1}")
     for ln in lines:
         print(ln)
+
+
+def _git() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty"], capture_output=True,
+                              text=True, check=False).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
 
 
 def _cpu_name():
