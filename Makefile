@@ -5,16 +5,16 @@ PY := $(VENV)/bin/python
 DRUMSIM := $(VENV)/bin/drumsim
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench peers-venv install paper paper-quick compare clean help
+.PHONY: run test lint config-docs sdist bench peers-venv install paper paper-quick compare clean help
 .DELETE_ON_ERROR:
 
 help:
-	@echo "make run | test | bench | paper | paper-quick | compare | fidelity | large | paper-dt | sweep SWEEP=... | clean"
+	@echo "make run | test | lint | config-docs | sdist | bench | paper | paper-quick | compare | fidelity | large | paper-dt | sweep SWEEP=... | clean"
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[test,dask]"
+	$(PY) -m pip install -q -e ".[test,lint,dask]"
 	touch $@
 
 install: $(STAMP)
@@ -29,6 +29,18 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# ruff with the rules of pyproject.toml [tool.ruff]; CI (.ci/run) runs it before the tests
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+# docs/CONFIG.md is generated from the schema (drumsim/config.py); tests/test_configs.py checks it
+config-docs: $(STAMP)
+	$(DRUMSIM) config --format md > docs/CONFIG.md.tmp && mv docs/CONFIG.md.tmp docs/CONFIG.md
+
+# the source distribution (dist/drumsim-VERSION.tar.gz), with configs/, docs/, tests/ and scripts/
+sdist: $(STAMP)
+	$(PY) -c "from setuptools import build_meta; print(build_meta.build_sdist('dist'))"
 
 # Peer benchmarks (../shared/peers) need LAMMPS in a virtualenv outside the repo.
 PEERS_VENV ?= $(HOME)/.cache/drumsim/peers-venv

@@ -1,4 +1,4 @@
-"""Command line (DESIGN §5): ``drumsim run | analyze | sweep``.
+"""Command line (DESIGN §5): ``drumsim run | analyze | sweep | config | configs``.
 
 Exit codes: 0 done; 1 the run failed (after a checkpoint); 2 bad input (one line on stderr, no
 traceback); 75 interrupted by SIGINT/SIGTERM after a checkpoint.
@@ -53,11 +53,14 @@ def main(ctx):
 @click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Numba threads (default run.threads, 1)")
 @click.option("--overwrite", is_flag=True, help="replace the drumsim output already in the run directory")
 def run(config, run_dir, sets, resume, quiet, threads, overwrite):
-    """Run a scenario (no CONFIG: the built-in demo) into a run directory."""
-    from .config import parse_set
+    """Run a scenario (no CONFIG: the built-in demo) into a run directory. CONFIG is a file or the
+    name of a shipped scenario (drumsim configs), e.g. `drumsim run paper`."""
+    from .config import find_config, parse_set
     from .runner import execute_run
 
     overrides = parse_set(sets)
+    if config is not None:
+        config = find_config(config)
     if run_dir is None:
         from pathlib import Path
         run_dir = str(Path("runs") / (Path(config).stem if config else "demo"))
@@ -86,11 +89,85 @@ def analyze(run_dir, no_figures, movie):
 @click.option("--list", "list_only", is_flag=True, help="print the point ids, one per line")
 @click.option("--aggregate", "aggregate_only", is_flag=True, help="only aggregate finished points")
 def sweep(sweep_file, out_dir, jobs, scheduler, point, list_only, aggregate_only):
-    """Run a parameter sweep: a base config, a grid of dotted keys and seeds."""
+    """Run a parameter sweep: a base config, a grid of dotted keys and seeds. SWEEP_FILE is a file or
+    the name of a shipped sweep (drumsim configs), e.g. `drumsim sweep smoke`."""
+    from .config import find_config
     from .sweep import run_sweep
+
+    sweep_file = find_config(sweep_file, sweep=True)
 
     return run_sweep(sweep_file, out_dir=out_dir, jobs=jobs, scheduler=scheduler, point=point,
                      list_only=list_only, aggregate_only=aggregate_only)
+
+
+@main.command()
+def configs():
+    """List the shipped scenarios and sweeps, each with its one-line description."""
+    from .config import configs_dir, shipped_configs
+    from .console import make_console
+
+    rows = shipped_configs()
+    if not rows:
+        raise InputError(f"no shipped configs found in '{configs_dir()}'")
+    con = make_console()
+    if con.is_terminal:
+        from rich.table import Table
+
+        t = Table(title=f"shipped configs ({configs_dir()})", title_justify="left")
+        t.add_column("name", style="bold", no_wrap=True)
+        t.add_column("description")
+        for name, _, desc in rows:
+            t.add_row(name, desc)
+        con.print(t)
+    else:
+        w = max(len(n) for n, _, _ in rows)
+        click.echo(f"# shipped configs in {configs_dir()}")
+        for name, _, desc in rows:
+            click.echo(f"{name.ljust(w)}  {desc}".rstrip())
+        con.print("drumsim run NAME runs a scenario, drumsim sweep NAME a sweep (smoke: sweeps/smoke), "
+                  "drumsim config NAME prints a resolved configuration.")
+    return 0
+
+
+@main.command("config")
+@click.argument("config", required=False)
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a config key (TOML value)")
+@click.option("--format", "fmt", type=click.Choice(["table", "plain", "toml", "json", "md"]), default=None,
+              help="without CONFIG: table on a terminal, plain otherwise; with CONFIG: toml (or json)")
+def config_cmd(config, sets, fmt):
+    """Print every config key (default, type, range, unit, doc), or with CONFIG the resolved
+    configuration (every default filled in, "auto" resolved) as TOML, without running anything."""
+    from .config import describe_keys, find_config, key_rows, load_config, parse_set
+
+    if config is None and not sets:
+        from .console import make_console
+
+        con = make_console()
+        fmt = fmt or ("table" if con.is_terminal else "plain")
+        if fmt == "table":
+            from rich.table import Table
+
+            from .config import UNIT_NOTE
+
+            t = Table(caption=UNIT_NOTE, caption_justify="left")
+            for col in ("key", "default", "type", "range", "unit", "doc"):
+                t.add_column(col, no_wrap=col != "doc", style="bold" if col == "key" else None)
+            for r in key_rows():
+                t.add_row(r["key"], r["default"], r["type"], r["range"], r["unit"], r["doc"])
+            con.print(t)
+        else:
+            click.echo(describe_keys(fmt), nl=False)
+        return 0
+    if fmt not in (None, "toml", "json"):
+        raise InputError(f"--format {fmt}: with a CONFIG the formats are toml and json")
+    cfg = load_config(find_config(config) if config else None, parse_set(sets))
+    if fmt == "json":
+        import json
+
+        click.echo(json.dumps(cfg.as_dict(), indent=1, ensure_ascii=False))
+    else:
+        click.echo(cfg.to_toml(), nl=False)
+    return 0
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from .errors import InputError
 
 @dataclass(frozen=True)
 class Key:
+    """One config key: its default, type and allowed values, and for ``drumsim config`` and
+    docs/CONFIG.md its unit (CGS; "1" dimensionless, "-" not a quantity) and a one-line doc."""
     default: Any
     kind: str                 # "int" | "float" | "str" | "bool" | "float_auto" (a number or "auto")
     lo: float | None = None   # inclusive lower bound
@@ -33,6 +35,7 @@ class Key:
     choices: tuple = ()
     positive: bool = False    # strictly > 0
     doc: str = ""
+    unit: str = ""
 
 
 # The fidelity study's default (docs/FIDELITY.md): grains that keep their shape under their own weight.
@@ -46,79 +49,91 @@ MAX_STAGES = 10_000
 MAX_DT = 1e-2              # s: no granular contact resolves at a coarser step
 
 SCHEMA: dict[str, Any] = {
-    "seed": Key(1, "int", lo=0, doc="seed of the generator for sizes and placement"),
+    "seed": Key(1, "int", lo=0, unit="-", doc="seed of the generator for sizes and placement"),
     "drum": {
-        "diameter": Key(4.0, "float", positive=True, doc="cm"),
-        "wall_elements": Key(56, "int", lo=8, hi=100000, doc="two-triangle wall elements (0 < n)"),
-        "wall_size": Key(0.15, "float", positive=True, doc="cm, side of a wall element's square"),
-        "wall_density": Key(0.0, "float", lo=0.0, doc="g/cm²; 0 = same as grains.density"),
-        "wall_per_link": Key(40, "int", lo=1, hi=1000,
+        "diameter": Key(4.0, "float", positive=True, unit="cm", doc="inner diameter of the drum"),
+        "wall_elements": Key(56, "int", lo=8, hi=100000, unit="1", doc="two-triangle wall elements on the ring"),
+        "wall_size": Key(0.15, "float", positive=True, unit="cm", doc="side of a wall element's square"),
+        "wall_density": Key(0.0, "float", lo=0.0, unit="g/cm²",
+                            doc="areal density of the wall elements; 0 = same as grains.density"),
+        "wall_per_link": Key(40, "int", lo=1, hi=1000, unit="1",
                              doc="beams joining a wall element's two triangles (the bed's load bends them)"),
     },
     "grains": {
-        "shape": Key("squares", "str", choices=("squares", "disks", "compound")),
-        "fill": Key(0.5, "float", lo=0.0, hi=1.0, doc="fraction of the drum area the settled bed occupies"),
-        "n_grains": Key(0, "int", lo=0, hi=MAX_GRAINS, doc="number of grains; 0 = from fill"),
-        "size_min": Key(0.1, "float", positive=True, doc="cm"),
-        "size_max": Key(0.2, "float", positive=True, doc="cm"),
-        "density": Key(DEFAULT_DENSITY, "float", positive=True,
-                       doc="g/cm² (areal); the default keeps the grains' shape (docs/FIDELITY.md)"),
-        "packing": Key(0.82, "float", lo=0.3, hi=0.95, doc="settled solid fraction used to turn fill into N"),
-        "tilt": Key(0.05, "float", lo=0.0, hi=0.5, doc="rad, largest random tilt at placement"),
+        "shape": Key("squares", "str", choices=("squares", "disks", "compound"), unit="-",
+                     doc="grain model: squares of 4 triangles, Hertz disks, five-disk compound grains"),
+        "fill": Key(0.5, "float", lo=0.0, hi=1.0, unit="1", doc="fraction of the drum area the settled bed occupies"),
+        "n_grains": Key(0, "int", lo=0, hi=MAX_GRAINS, unit="1", doc="number of grains; 0 = from fill"),
+        "size_min": Key(0.1, "float", positive=True, unit="cm", doc="smallest grain size (uniform in [min, max])"),
+        "size_max": Key(0.2, "float", positive=True, unit="cm", doc="largest grain size"),
+        "density": Key(DEFAULT_DENSITY, "float", positive=True, unit="g/cm²",
+                       doc="areal density; the default keeps the grains' shape (docs/FIDELITY.md)"),
+        "packing": Key(0.82, "float", lo=0.3, hi=0.95, unit="1", doc="settled solid fraction used to turn fill into N"),
+        "tilt": Key(0.05, "float", lo=0.0, hi=0.5, unit="rad", doc="largest random tilt at placement"),
     },
     "beams": {
-        "E": Key(1e5, "float", positive=True, doc="g/s²"),
-        "I": Key(1e-4, "float", positive=True, doc="cm³"),
-        "gamma": Key(5.0, "float", lo=0.0, doc="g/s"),
-        "per_link": Key(2, "int", lo=1, hi=16),
-        "form": Key("paper", "str", choices=("paper", "consistent")),
+        "E": Key(1e5, "float", positive=True, unit="g/s²", doc="Young's modulus of the beams (paper Eqs. 8-19)"),
+        "I": Key(1e-4, "float", positive=True, unit="cm³", doc="moment of inertia of the beams' cross-section"),
+        "gamma": Key(5.0, "float", lo=0.0, unit="g/s", doc="damping of the beams"),
+        "per_link": Key(2, "int", lo=1, hi=16, unit="1", doc="beams per link between two triangles of a grain"),
+        "form": Key("paper", "str", choices=("paper", "consistent"), unit="-",
+                    doc="beam forces as printed in the paper, or the energy-consistent form (docs/MODELS.md)"),
     },
     "contact": {
-        "Y": Key(2e7, "float", positive=True, doc="g/(cm·s²)"),
+        "Y": Key(2e7, "float", positive=True, unit="g/(cm·s²)",
+                 doc="triangle repulsion per overlap area (paper Eq. 20)"),
     },
     "disks": {
-        "Y": Key(2e7, "float", lo=0.0, doc="Hertz constant, F = Y·ξ^1.5 (CGS)"),
-        "gamma_n": Key(2000.0, "float", lo=0.0, doc="1/s"),
-        "gamma_s": Key(500.0, "float", lo=0.0, doc="1/s (2000 is unstable with Gear at δt = 2e-5, docs/MODELS.md)"),
-        "mu": Key(0.5, "float", lo=0.0),
-        "spring_k": Key(2e5, "float", positive=True, doc="compound springs, g/s² (2 beams of E = 1e5)"),
-        "spring_c": Key(10.0, "float", lo=0.0, doc="compound springs, g/s (2 beams of γ = 5)"),
+        "Y": Key(2e7, "float", lo=0.0, unit="g/(cm^0.5·s²)", doc="Hertz constant, F = Y·ξ^1.5 (disks, compound)"),
+        "gamma_n": Key(2000.0, "float", lo=0.0, unit="1/s", doc="normal damping of disk contacts"),
+        "gamma_s": Key(500.0, "float", lo=0.0, unit="1/s",
+                       doc="tangential damping (2000 is unstable with Gear at δt = 2e-5, docs/MODELS.md)"),
+        "mu": Key(0.5, "float", lo=0.0, unit="1", doc="Coulomb friction coefficient of disk contacts"),
+        "spring_k": Key(2e5, "float", positive=True, unit="g/s²",
+                        doc="stiffness of compound-grain springs (2 beams of E = 1e5)"),
+        "spring_c": Key(10.0, "float", lo=0.0, unit="g/s", doc="damping of compound-grain springs (2 beams of γ = 5)"),
     },
     "time": {
-        "dt": Key("auto", "float_auto", positive=True,
-                  doc="s, or \"auto\": dt_safety × the largest stable δt (resolved in config.toml)"),
-        "dt_safety": Key(DT_SAFETY, "float", positive=True, hi=1.0,
+        "dt": Key("auto", "float_auto", positive=True, unit="s",
+                  doc="time step, or \"auto\": dt_safety × the largest stable δt (resolved in config.toml)"),
+        "dt_safety": Key(DT_SAFETY, "float", positive=True, hi=1.0, unit="1",
                          doc="fraction of the largest stable δt that time.dt = \"auto\" takes (docs/STABILITY.md)"),
-        "gear_c0": Key(3.0 / 16.0, "float", choices=(3.0 / 16.0, 3.0 / 20.0), doc="3/16 or 3/20"),
-        "stability_limit": Key(0.31, "float", positive=True, hi=2.0,
+        "gear_c0": Key(3.0 / 16.0, "float", choices=(3.0 / 16.0, 3.0 / 20.0), unit="1",
+                       doc="Gear corrector coefficient c0: 3/16 or 3/20"),
+        "stability_limit": Key(0.31, "float", positive=True, hi=2.0, unit="1",
                                doc="largest ω·δt of undamped contacts (Gear, c0 = 3/16: 0.313)"),
     },
     "schedule": {
-        "omega_min": Key(0.1, "float", lo=0.0, hi=1000.0, doc="1/s"),
-        "omega_max": Key(1.3, "float", lo=0.0, hi=1000.0, doc="1/s"),
-        "omega_step": Key(0.1, "float", positive=True, doc="1/s"),
-        "settle_time": Key(3.0, "float", lo=0.0,
-                           doc="s at Ω = 0 before relaxing: the cap when settle_speed > 0, else fixed"),
-        "settle_speed": Key(0.5, "float", lo=0.0,
-                            doc="cm/s: settling ends when no grain moves faster (checked every 0.01 s); "
+        "omega_min": Key(0.1, "float", lo=0.0, hi=1000.0, unit="1/s", doc="lowest drum angular velocity Ω"),
+        "omega_max": Key(1.3, "float", lo=0.0, hi=1000.0, unit="1/s", doc="highest drum angular velocity Ω"),
+        "omega_step": Key(0.1, "float", positive=True, unit="1/s", doc="Ω step between stages"),
+        "settle_time": Key(3.0, "float", lo=0.0, unit="s",
+                           doc="time at Ω = 0 before relaxing: the cap when settle_speed > 0, else fixed"),
+        "settle_speed": Key(0.5, "float", lo=0.0, unit="cm/s",
+                            doc="settling ends when no grain moves faster (checked every 0.01 s); "
                                 "0 = settle for settle_time"),
-        "relax_time": Key(1.5, "float", lo=0.0, doc="s at omega_min before the first stage"),
-        "stage_rotations": Key(0.5, "float", positive=True, doc="rotations per stage"),
-        "stage_time": Key(0.0, "float", lo=0.0, doc="s per stage; 0 = from stage_rotations"),
-        "branches": Key("up-down", "str", choices=("up", "down", "up-down")),
+        "relax_time": Key(1.5, "float", lo=0.0, unit="s", doc="time at omega_min before the first stage"),
+        "stage_rotations": Key(0.5, "float", positive=True, unit="1", doc="drum rotations per stage"),
+        "stage_time": Key(0.0, "float", lo=0.0, unit="s", doc="time per stage; 0 = from stage_rotations"),
+        "branches": Key("up-down", "str", choices=("up", "down", "up-down"), unit="-",
+                        doc="Ω schedule: omega_min → omega_max, the reverse, or both"),
     },
     "output": {
-        "frame_interval": Key(0.01, "float", positive=True, doc="s of simulated time"),
-        "sample_interval": Key(0.001, "float", positive=True, doc="s of simulated time"),
-        "checkpoint_interval": Key(1.0, "float", positive=True, doc="s of simulated time"),
+        "frame_interval": Key(0.01, "float", positive=True, unit="s",
+                              doc="simulated time between trajectory frames"),
+        "sample_interval": Key(0.001, "float", positive=True, unit="s",
+                               doc="simulated time between observable samples"),
+        "checkpoint_interval": Key(1.0, "float", positive=True, unit="s", doc="simulated time between checkpoints"),
     },
     "run": {
         # 1 by default: on the 2-core machine this project is measured on, the parallel path is
-        # slower than the serial one (README, "Speed")
-        "threads": Key(1, "int", lo=0, hi=1024, doc="Numba threads (1: the serial path); 0 = all cores"),
-        "skin": Key(0.2, "float", positive=True, hi=2.0, doc="Verlet skin over size_min"),
-        "max_overlap": Key(0.5, "float", positive=True, doc="overlap depth / size that counts as a blow-up"),
-        "max_bed_strain": Key(0.2, "float", positive=True,
+        # slower than the serial one (docs/PERFORMANCE.md)
+        "threads": Key(1, "int", lo=0, hi=1024, unit="1", doc="Numba threads (1: the serial path); 0 = all cores"),
+        "skin": Key(0.2, "float", positive=True, hi=2.0, unit="1",
+                    doc="Verlet skin of the pair list, as a fraction of grains.size_min"),
+        "max_overlap": Key(0.5, "float", positive=True, unit="1",
+                           doc="overlap depth / grain size that counts as a blow-up"),
+        "max_bed_strain": Key(0.2, "float", positive=True, unit="1",
                               doc="largest estimated self-weight compression of the bottom grain links "
                                   "accepted before the run starts (warning above 0.05; docs/FIDELITY.md)"),
     },
@@ -306,8 +321,56 @@ def _cross_checks(c: dict[str, Any]):
                          f"{(hi - lo) / d:.3g} stages per branch; at most {MAX_STAGES}")
 
 
+def configs_dir() -> Path:
+    """The shipped scenarios (the repository's ``configs/``, one source of truth): in an installed
+    wheel they are copied to ``drumsim/data/configs`` at build time (setup.py); in a checkout
+    (an editable install, or ``PYTHONPATH``) they are read from ``configs/`` next to the package."""
+    pkg = Path(__file__).resolve().parent
+    installed = pkg / "data" / "configs"
+    return installed if installed.is_dir() else pkg.parent / "configs"
+
+
 def demo_path() -> Path:
-    return Path(__file__).with_name("data") / "demo.toml"
+    """The scenario ``drumsim run`` runs without a CONFIG: the shipped ``demo.toml``."""
+    return configs_dir() / "demo.toml"
+
+
+def _description(path: Path) -> str:
+    """The first comment line of a config file (its one-line description), without the ``#``."""
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            return line.lstrip("#").strip()
+        if line.strip():
+            break
+    return ""
+
+
+def shipped_configs() -> list[tuple[str, Path, str]]:
+    """(name, path, description) of every shipped config file, sorted by name; the name is the path
+    under configs/ without ``.toml`` ("paper", "compare/disks", "sweeps/fill")."""
+    root = configs_dir()
+    if not root.is_dir():
+        return []
+    out = [(p.relative_to(root).with_suffix("").as_posix(), p, _description(p)) for p in root.rglob("*.toml")]
+    return sorted(out)
+
+
+def find_config(arg: str, sweep: bool = False) -> str:
+    """A CONFIG argument as a path: an existing file, or else the name of a shipped config ("paper",
+    "compare/disks"; for a sweep also "fill" for sweeps/fill). Anything ending in .toml is a path."""
+    if Path(arg).is_file() or arg.endswith(".toml"):
+        return arg
+    root = configs_dir()
+    candidates = [root / f"{arg}.toml"] + ([root / "sweeps" / f"{arg}.toml"] if sweep else [])
+    for c in candidates:
+        if c.is_file():
+            return str(c)
+    names = [n for n, _, _ in shipped_configs() if n.startswith("sweeps/") == sweep]
+    if sweep:
+        names = [n.split("/", 1)[1] for n in names]
+    what = "sweep file" if sweep else "config file"
+    raise InputError(f"{what} '{arg}' is neither a file nor a shipped name (shipped: {', '.join(names)}; "
+                     f"see drumsim configs)")
 
 
 def load_config(path=None, overrides: dict[str, Any] | None = None) -> Config:
@@ -348,3 +411,92 @@ def resolve(cfg: Config) -> Config:
 
 def config_from_text(text: str) -> Config:
     return resolve(validate(_flatten(tomllib.loads(text))))
+
+
+# ------------------------------------------------------------------ the schema, for people to read
+KIND_NAMES = {"int": "int", "float": "float", "str": "str", "bool": "bool", "float_auto": 'float or "auto"'}
+
+
+def _toml_value(v) -> str:
+    return tomli_w.dumps({"v": v})[4:].strip()
+
+
+def key_range(key: Key) -> str:
+    """The allowed values of a key as people write them: "squares | disks", "[0, 1]", "> 0", "(0, 1]"."""
+    if key.choices:
+        return " | ".join(_toml_value(c) for c in key.choices)
+    def num(v):
+        return str(int(v)) if key.kind == "int" else f"{v:g}"
+
+    hi = MAX_DT if key.kind == "float_auto" else key.hi
+    if key.positive:
+        lo_txt = "(0"
+    elif key.lo is not None:
+        lo_txt = f"[{num(key.lo)}"
+    else:
+        lo_txt = None
+    if lo_txt and hi is not None:
+        text = f"{lo_txt}, {num(hi)}]"
+    elif lo_txt:
+        text = "> 0" if key.positive else f">= {num(key.lo)}"
+    elif hi is not None:
+        text = f"<= {num(hi)}"
+    else:
+        text = "any"
+    return text + ' or "auto"' if key.kind == "float_auto" else text
+
+
+def key_rows() -> list[dict[str, str]]:
+    """One row per config key, in schema order: key, default (as TOML), type, range, unit, doc."""
+    return [{"key": dotted, "default": _toml_value(key.default), "type": KIND_NAMES[key.kind],
+             "range": key_range(key), "unit": key.unit, "doc": key.doc} for dotted, key in KEYS.items()]
+
+
+COLUMNS = ("key", "default", "type", "range", "unit", "doc")
+UNIT_NOTE = ("CGS units: cm, s, g; masses are areal (g/cm², per cm of depth), forces dyn. "
+             "Unit \"1\": dimensionless; \"-\": not a quantity.")
+
+
+def describe_keys(fmt: str = "plain") -> str:
+    """Every config key with its default, type, range, unit and doc, as text: ``plain`` (aligned
+    columns, never wrapped), ``toml`` (a config with every default, each key's unit, range and doc in
+    a comment), ``json`` or ``md`` (the docs/CONFIG.md reference)."""
+    import json
+
+    rows = key_rows()
+    if fmt == "json":
+        return json.dumps(rows, indent=1, ensure_ascii=False) + "\n"
+    if fmt == "plain":
+        w = {c: max(len(c), *(len(r[c]) for r in rows)) for c in COLUMNS[:-1]}
+        lines = ["  ".join(c.ljust(w[c]) if c in w else c for c in COLUMNS).rstrip()]
+        lines += ["  ".join(r[c].ljust(w[c]) if c in w else r[c] for c in COLUMNS).rstrip() for r in rows]
+        return "\n".join(lines + ["", UNIT_NOTE]) + "\n"
+    if fmt == "toml":
+        out = [f"# Every drumsim config key at its default. {UNIT_NOTE}", ""]
+        section = None
+        for r in rows:
+            sec, _, name = r["key"].rpartition(".")
+            if sec != section:
+                out += ["", f"[{sec}]"] if sec else []
+                section = sec
+            out.append(f"{name} = {r['default']}  # {r['unit']}; {r['range']}; {r['doc']}")
+        return "\n".join(out) + "\n"
+    if fmt == "md":
+        out = ["# Configuration keys", "",
+               "<!-- Generated from drumsim/config.py SCHEMA by `drumsim config --format md > docs/CONFIG.md` "
+               "(`make config-docs`); tests/test_configs.py fails when it is out of date. -->", "",
+               "A config file is TOML; every key is optional and has the default below. `drumsim config` prints "
+               "this table, `drumsim config CONFIG [--set KEY=VALUE]...` the resolved configuration of a file, "
+               "`drumsim configs` the shipped scenarios. " + UNIT_NOTE, ""]
+        section = None
+        for r in rows:
+            sec = r["key"].rpartition(".")[0] or "top level"
+            if sec != section:
+                out += ([""] if section else []) + [f"## {sec if sec == 'top level' else f'[{sec}]'}", "",
+                                                    "| key | default | type | range | unit | doc |",
+                                                    "|---|---|---|---|---|---|"]
+                section = sec
+            cells = [f"`{r['key']}`", f"`{r['default']}`", r["type"], r["range"], r["unit"], r["doc"]]
+            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        return "\n".join(out) + "\n"
+    raise InputError(f"--format '{fmt}': allowed values are table, plain, toml, json, md")

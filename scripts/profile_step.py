@@ -30,7 +30,6 @@ def _args():
 ARGS = _args()
 os.environ["NUMBA_NUM_THREADS"] = str(ARGS.threads)   # before Numba starts
 
-import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from drumsim import engine as E  # noqa: E402

@@ -162,7 +162,7 @@ def section_gear(quick):
             f"unit circle, weakly: r − 1 = {osc_radius(0.4, 3/16) - 1:.1e} at 0.4, "
             f"{osc_radius(0.5, 3/16) - 1:.1e} at 0.5); the parasitic root at λ ≈ −1 leaves it at "
             f"ω·δt = {star['3/16p']:.3f} (strong, period-2 blow-up).",
-            f"* c0 = 3/20: no interval of stability"
+            "* c0 = 3/20: no interval of stability"
             + (f" (bisection found r ≤ 1 below {star['3/20']:.4f})" if star["3/20"] > 0 else "")
             + f"; the parasitic root leaves the unit circle at ω·δt = {star['3/20p']:.3f}.", ""]
     # exact check at small h

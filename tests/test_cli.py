@@ -213,3 +213,68 @@ def test_kernels_cached_reads_the_numba_cache(tmp_path, monkeypatch):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "k.nbi").write_bytes(b"")
     assert kernels_cached() is True
+
+
+# ------------------------------------------------------- shipped configs and `drumsim config` (issue 12)
+def test_configs_lists_every_shipped_config_with_its_description():
+    from drumsim.config import shipped_configs
+    r = run_cli("configs")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    for name, _, desc in shipped_configs():
+        assert any(line.split()[0] == name and line.endswith(desc) for line in lines if line.strip()), name
+
+
+def test_run_by_shipped_name(tmp_path):
+    """`drumsim run tiny` (not a file here) runs configs/tiny.toml; the run records that file's config."""
+    from drumsim.config import load_config
+    run = tmp_path / "run"
+    r = run_cli("run", "tiny", "-o", run, *set_args(TINY_SCHEDULE), "--quiet", "--threads", "1", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert load_config(run / "config.toml").flat() == load_config(TINY, TINY_SCHEDULE).flat()
+
+
+def test_run_and_config_refuse_an_unknown_name(tmp_path):
+    for cmd in (["run", "tinyy", "-o", tmp_path / "run"], ["config", "tinyy"], ["sweep", "tinyy"]):
+        assert_input_error(run_cli(*cmd, cwd=tmp_path), "'tinyy'", "tiny", "drumsim configs")
+    assert not (tmp_path / "run").exists()
+
+
+def test_sweep_by_shipped_name(tmp_path):
+    r = run_cli("sweep", "smoke", "--list", cwd=tmp_path)
+    r2 = run_cli("sweep", TINY.parent / "sweeps" / "smoke.toml", "--list", cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout == r2.stdout and len(r.stdout.split()) == 2, r.stderr
+
+
+def test_config_prints_every_key_full_width_when_piped():
+    from drumsim.config import KEYS
+    r = run_cli("config")
+    assert r.returncode == 0, r.stderr
+    rows = [line.split() for line in r.stdout.splitlines() if line.strip()]
+    for dotted, key in KEYS.items():
+        row = next(x for x in rows if x[0] == dotted)
+        assert key.unit in row and key.doc.endswith(" ".join(row[-len(key.doc.split()):])), dotted
+    assert any(len(line) > 120 for line in r.stdout.splitlines())         # not cut at 80 columns
+
+
+def test_config_of_a_file_prints_the_resolved_config_without_running(tmp_path):
+    from drumsim.config import config_from_text, load_config
+    r = run_cli("config", "tiny", "--set", "grains.fill=0.3", "--set", 'time.dt="auto"', cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    cfg = config_from_text(r.stdout)
+    want = load_config(TINY, {"grains.fill": 0.3, "time.dt": "auto"})
+    assert cfg.flat() == want.flat() and isinstance(cfg["time.dt"], float)   # "auto" resolved
+    assert list(tmp_path.iterdir()) == []                                   # nothing written
+    r = run_cli("config", "--set", "grains.fill=0.3", "--format", "json")   # the built-in demo
+    import json
+    assert r.returncode == 0 and json.loads(r.stdout)["grains"]["fill"] == 0.3, r.stderr
+
+
+@pytest.mark.parametrize("args,words", [
+    (["config", "tiny", "--set", "grains.fil=1"], ["grains.fil"]),
+    (["config", "tiny", "--set", "grains.fill=2"], ["grains.fill", "<= 1"]),
+    (["config", "tiny", "--format", "md"], ["--format", "toml"]),
+    (["config", "--format", "xml"], ["--format"]),
+], ids=["unknown-key", "out-of-range", "format-with-config", "bad-format"])
+def test_config_errors_are_one_line(args, words):
+    assert_input_error(run_cli(*args), *words)

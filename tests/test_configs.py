@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, ROOT, TINY, run_cli
-from drumsim.config import KEYS, config_from_text, demo_path, load_config
+from drumsim.config import (KEYS, config_from_text, configs_dir, demo_path, describe_keys, find_config,
+                            load_config, shipped_configs)
+from drumsim.errors import InputError
 
 SHIPPED = sorted(CONFIGS.glob("*.toml"))
 
@@ -15,9 +17,65 @@ def test_there_are_configs_to_check():
     assert {"demo.toml", "paper.toml", "tiny.toml"} <= names
 
 
-def test_packaged_demo_equals_configs_demo():
-    assert demo_path().read_bytes() == (CONFIGS / "demo.toml").read_bytes()
-    assert (ROOT / "drumsim" / "data" / "demo.toml").read_bytes() == (CONFIGS / "demo.toml").read_bytes()
+def test_a_checkout_reads_the_shipped_configs_from_configs():
+    """One source of truth: in a checkout the package reads configs/ itself (no copy to keep equal;
+    a wheel gets its copy at build time, tests/test_packaging.py)."""
+    assert configs_dir() == CONFIGS
+    assert demo_path() == CONFIGS / "demo.toml"
+    assert not (ROOT / "drumsim" / "data" / "configs").exists()
+
+
+def test_shipped_configs_are_every_file_under_configs_with_its_first_comment_line():
+    listed = {name: (path, desc) for name, path, desc in shipped_configs()}
+    files = {p.relative_to(CONFIGS).with_suffix("").as_posix() for p in CONFIGS.rglob("*.toml")}
+    assert set(listed) == files and {"paper", "compare/disks", "sweeps/smoke"} <= files
+    for name, (path, desc) in listed.items():
+        first = next(line for line in path.read_text(encoding="utf-8").splitlines() if line.startswith("#"))
+        assert desc == first.lstrip("# ").strip() and desc, name
+
+
+def test_find_config_resolves_names_and_leaves_files_alone(tmp_path, monkeypatch):
+    assert find_config("paper") == str(CONFIGS / "paper.toml")
+    assert find_config("compare/disks") == str(CONFIGS / "compare" / "disks.toml")
+    assert find_config("smoke", sweep=True) == str(CONFIGS / "sweeps" / "smoke.toml")
+    with pytest.raises(InputError, match="'smoke'.*shipped: .*paper"):
+        find_config("smoke")                       # a sweep is not a scenario
+    # an existing file wins over a shipped name, and a .toml argument is always a path
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper").write_text("seed = 5\n")
+    assert find_config("paper") == "paper"
+    assert find_config("tiny.toml") == "tiny.toml"
+
+
+def test_every_key_has_a_unit_and_a_doc():
+    for dotted, key in KEYS.items():
+        assert key.unit and key.doc, dotted
+        assert key.unit != "-" or key.kind in ("str", "int"), dotted      # every number has a unit
+        if key.kind in ("float", "float_auto") and key.unit not in ("1", "rad"):
+            assert any(u in key.unit for u in ("cm", "s", "g")), (dotted, key.unit)   # CGS
+
+
+def test_config_reference_is_up_to_date():
+    """docs/CONFIG.md is generated from the schema (`make config-docs`); it cannot drift."""
+    assert (ROOT / "docs" / "CONFIG.md").read_text(encoding="utf-8") == describe_keys("md"), \
+        "docs/CONFIG.md is out of date: run `make config-docs`"
+
+
+def test_describe_keys_lists_every_key_with_default_and_range():
+    import json
+    rows = json.loads(describe_keys("json"))
+    assert [r["key"] for r in rows] == list(KEYS)
+    by = {r["key"]: r for r in rows}
+    assert by["grains.fill"]["range"] == "[0, 1]" and by["grains.fill"]["default"] == "0.5"
+    assert by["grains.shape"]["range"] == '"squares" | "disks" | "compound"'
+    assert by["time.dt"]["range"] == '(0, 0.01] or "auto"' and by["time.dt"]["unit"] == "s"
+    assert by["drum.diameter"]["range"] == "> 0" and by["drum.diameter"]["unit"] == "cm"
+    plain = describe_keys("plain").splitlines()
+    for k in KEYS:
+        assert sum(line.split()[0] == k for line in plain if line.strip()) == 1, k
+    # the toml form is a config: read back, it gives every default
+    cfg = config_from_text(describe_keys("toml").replace('dt = "auto"', "dt = 1e-5"))
+    assert cfg.flat() == {**{k: key.default for k, key in KEYS.items()}, "time.dt": 1e-5}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
