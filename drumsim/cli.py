@@ -10,6 +10,7 @@ import sys
 
 import click
 
+from . import __version__
 from .errors import EXIT_INPUT, InputError
 
 
@@ -35,7 +36,7 @@ class _Group(click.Group):
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]}, invoke_without_command=True)
-@click.version_option(package_name="drumsim")
+@click.version_option(version=__version__, prog_name="drumsim")
 @click.pass_context
 def main(ctx):
     """drumsim: rotating drum of non-circular grains (Buchholtz, Pöschel & Tillemans 1995)."""
