@@ -48,7 +48,7 @@ from numba import njit, prange
 
 from .forces.beams import LINK_OUT_ROWS, link_forces_soa
 from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
-from .integrate import correct, correct_parallel, predict, predict_parallel
+from .integrate import correct, correct_body, correct_parallel, predict, predict_body, predict_parallel
 from .neighbors import build_body_index, build_pairs
 from .simd_math import sincos
 
@@ -80,6 +80,12 @@ SPECIES_WALL_DRIVEN = 3
 
 STATUS_OK = 0
 STATUS_OVERFLOW = 1
+
+# the fused parallel step (advance_parallel): force lanes, each with its own buffer and scratch
+# slot (the sums depend on this number, not on the thread count), and the bodies per block of
+# its first region
+LANES = 4
+BODY_BLOCK = 256
 
 
 @njit(cache=True)
@@ -120,6 +126,15 @@ def body_trig(gear, cos_out, sin_out):
         s, c = sincos(gear[0, i, 2])
         cos_out[i] = c
         sin_out[i] = s
+
+
+@njit(cache=True, error_model="numpy")
+def body_trig_range(gear, lo, hi, cos_out, sin_out):
+    """``body_trig`` for bodies lo..hi−1 (a block of the fused parallel step)."""
+    for k in range(hi - lo):
+        s, c = sincos(gear[0, lo + k, 2])
+        cos_out[lo + k] = c
+        sin_out[lo + k] = s
 
 
 @njit(cache=True, inline="always")
@@ -219,29 +234,36 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     return m
 
 
+@njit(cache=True, inline="always")
+def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force):
+    """Contact forces of the listed pairs lo..hi−1 added into force [N, 3], in pair order: gather
+    the box-overlapping ones into one scratch slot (cand [C], X [17·W], R [7·W]), compute them on
+    SIMD lanes, add."""
+    C = SOA_STRIDE
+    m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
+    contact_forces_soa(m, X, Y, R)
+    for i in range(m):
+        k = cand[i]
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        fbx = R[i]
+        fby = R[C + i]
+        force[a, 0] -= fbx
+        force[a, 1] -= fby
+        force[a, 2] += R[2 * C + i]
+        force[b, 0] += fbx
+        force[b, 1] += fby
+        force[b, 2] += R[3 * C + i]
+
+
 @njit(cache=True)
 def pairs_scatter(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
     """Contact forces of the listed pairs added into force [N, 3], in pair order. Works through
     chunks of SOA_CHUNK listed pairs: gather the box-overlapping ones into the scratch block
     (cand [S, C], X [S, 17·W], R [S, 7·W], C = SOA_CHUNK, W = SOA_STRIDE; slot 0 is used),
     compute them on SIMD lanes, add."""
-    C = SOA_STRIDE
     for lo in range(0, npairs, SOA_CHUNK):
-        hi = min(lo + SOA_CHUNK, npairs)
-        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand[0], X[0])
-        contact_forces_soa(m, X[0], Y, R[0])
-        for i in range(m):
-            k = cand[0, i]
-            a = pairs[k, 0]
-            b = pairs[k, 1]
-            fbx = R[0, i]
-            fby = R[0, C + i]
-            force[a, 0] -= fbx
-            force[a, 1] -= fby
-            force[a, 2] += R[0, 2 * C + i]
-            force[b, 0] += fbx
-            force[b, 1] += fby
-            force[b, 2] += R[0, 3 * C + i]
+        _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[0], X[0], R[0], force)
 
 
 @njit(cache=True, parallel=True)
@@ -290,29 +312,35 @@ def gather_link_block(link_ij, lo, n, gear, box, inv_dt, X):
         X[13 * C + i] = gear[1, b, 2] * inv_dt
 
 
+@njit(cache=True, inline="always")
+def _link_block(link_ij, c, link_blk, gear, box, inv_dt, X, R, force):
+    """Beam forces of link block c (links c·SOA_CHUNK …) added into force [N, 3], in link order,
+    with one scratch slot (X [14·W], R [5·W])."""
+    C = SOA_STRIDE
+    lo = c * SOA_CHUNK
+    n = min(SOA_CHUNK, link_ij.shape[0] - lo)
+    gather_link_block(link_ij, lo, n, gear, box, inv_dt, X)
+    link_forces_soa(n, X, link_blk[c], R)
+    for i in range(n):
+        a = link_ij[lo + i, 0]
+        b = link_ij[lo + i, 1]
+        fax = R[i]
+        fay = R[C + i]
+        force[a, 0] += fax
+        force[a, 1] += fay
+        force[a, 2] += R[2 * C + i]
+        force[b, 0] -= fax
+        force[b, 1] -= fay
+        force[b, 2] += R[3 * C + i]
+
+
 @njit(cache=True)
 def links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
     """Beam forces of every link added into force [N, 3], in link order, block by block: gather the
     state (lX [S, 14·W], slot 0), compute on SIMD lanes with the static parameter blocks
     link_blk [B, 9·W] (lR [S, 5·W]), add."""
-    C = SOA_STRIDE
-    nl = link_ij.shape[0]
-    for c in range((nl + SOA_CHUNK - 1) // SOA_CHUNK):
-        lo = c * SOA_CHUNK
-        n = min(SOA_CHUNK, nl - lo)
-        gather_link_block(link_ij, lo, n, gear, box, inv_dt, lX[0])
-        link_forces_soa(n, lX[0], link_blk[c], lR[0])
-        for i in range(n):
-            a = link_ij[lo + i, 0]
-            b = link_ij[lo + i, 1]
-            fax = lR[0, i]
-            fay = lR[0, C + i]
-            force[a, 0] += fax
-            force[a, 1] += fay
-            force[a, 2] += lR[0, 2 * C + i]
-            force[b, 0] -= fax
-            force[b, 1] -= fay
-            force[b, 2] += lR[0, 3 * C + i]
+    for c in range((link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK):
+        _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[0], lR[0], force)
 
 
 @njit(cache=True, parallel=True)
@@ -366,6 +394,61 @@ def gather_parallel(link_start, link_entries, link_out, body_start, body_entries
         force[i, 0] = fx
         force[i, 1] = fy
         force[i, 2] = tq
+
+
+@njit(cache=True, parallel=True)
+def bodies_parallel(gear, drive_of, drive_ref, phase, omega, dt, verts, wv, box, mass, prm, force, trig):
+    """The first region of the fused parallel step, over blocks of BODY_BLOCK bodies: predict
+    every body (the driven wall bodies instead take their exact ring motion; drive_of [N] is the
+    index into drive_ref [D, 3] or −1), then their cos/sin and frames (as ``frames``)."""
+    n = gear.shape[1]
+    for blk in prange((n + BODY_BLOCK - 1) // BODY_BLOCK):
+        lo = blk * BODY_BLOCK
+        hi = min(lo + BODY_BLOCK, n)
+        for i in range(lo, hi):
+            d = drive_of[i]
+            if d >= 0:
+                _drive_body(gear, i, drive_ref[d], phase, omega, dt)
+            else:
+                predict_body(gear, i)
+        body_trig_range(gear, lo, hi, trig[0], trig[1])
+        for i in range(lo, hi):
+            _frame(i, gear, verts, wv, box, mass, prm, force, trig)
+
+
+@njit(cache=True, parallel=True)
+def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
+                          lX, lR, lane_force):
+    """The second region: the pair chunks and link blocks dealt to LANES lanes (chunk c to lane
+    c mod LANES), each adding into its own force buffer lane_force [LANES, N, 3] with its own
+    scratch slot. Which lane adds what depends on LANES alone, not on the number of threads, so
+    the sums (and a resumed run) are the same on any thread count."""
+    nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
+    nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
+    for lane in prange(LANES):
+        f = lane_force[lane]
+        for i in range(f.shape[0]):
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            f[i, 2] = 0.0
+        for c in range(lane, nchunks, LANES):
+            lo = c * SOA_CHUNK
+            _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[lane], pX[lane],
+                        pR[lane], f)
+        for c in range(lane, nblocks, LANES):
+            _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
+
+
+@njit(cache=True, parallel=True)
+def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef):
+    """The third region, per body: force += the lanes' sums (lane 0 first), then the corrector."""
+    for i in prange(force.shape[0]):
+        for d in range(3):
+            s = force[i, d]
+            for lane in range(LANES):
+                s += lane_force[lane, i, d]
+            force[i, d] = s
+        correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
 
 
 @njit(cache=True)
@@ -428,27 +511,28 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
 
 @njit(cache=True)
 def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
-                     driven, drive_ref, link_ij, link_blk, link_start, link_entries,
+                     drive_of, drive_ref, link_ij, link_blk, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                     wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef):
-    """Same as advance_serial with the body, pair and link loops spread over Numba's threads."""
+                     wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm, clock, coef):
+    """Same as advance_serial over Numba's threads, in three parallel regions per step (Numba has
+    no barrier inside one): bodies (predict, drive, frames), force lanes (pairs and links), bodies
+    (sum the lanes, correct). The pair-list rebuild runs between the first two, on one thread.
+    drive_of [N]: index into drive_ref or −1; lane_force [LANES, N, 3] scratch; cand, pX, pR, lX, lR
+    need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial sums)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     for _ in range(nsteps):
-        predict_parallel(gear)
         clock[0] += omega * dt
-        drive_all(gear, driven, drive_ref, clock[0], omega, dt)
+        bodies_parallel(gear, drive_of, drive_ref, clock[0], omega, dt, verts, wv, box, mass, prm, force, trig)
         st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                           cell_start, cell_next, cell_tmp, False, True)
+                           cell_start, cell_next, cell_tmp, False, False)
         if st != STATUS_OK:
             return st
-        frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
-        pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
-        links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
-        gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
-        correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+        forces_lanes_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, link_ij, link_blk,
+                              inv_dt, lX, lR, lane_force)
+        reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef)
     return STATUS_OK
 
 

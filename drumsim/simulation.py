@@ -106,12 +106,16 @@ class Simulation:
         # the links' parameters as static structure-of-arrays blocks, and the blocks' scratch
         # (one slot per possible thread, like the pair blocks)
         self.link_blk = link_param_blocks(self.link_par)
-        slots = numba.config.NUMBA_NUM_THREADS
+        # one scratch slot per possible thread, and at least one per force lane of the parallel step
+        slots = max(numba.config.NUMBA_NUM_THREADS, E.LANES)
         self.lX = np.zeros((slots, LINK_X_ROWS * SOA_STRIDE))
         self.lR = np.zeros((slots, LINK_OUT_ROWS * SOA_STRIDE))
         self.link_start, self.link_entries = _link_index(self.link_ij, n)
         self.driven = sc.driven
         self.drive_ref = sc.drive_ref
+        # per body: its index into drive_ref, or −1 (the fused parallel step drives in its body loop)
+        self.drive_of = np.full(n, -1, dtype=np.int64)
+        self.drive_of[self.driven] = np.arange(len(self.driven))
 
         R = sc.drum_radius
         skin = cfg["run.skin"] * cfg["grains.size_min"]
@@ -147,6 +151,7 @@ class Simulation:
         self.force_buf = np.zeros((n, 3))
         self.box = np.zeros((n, 6))
         self.trig = np.zeros((2, n))
+        self.lane_force = np.zeros((E.LANES, n, 3))
         # the API's and the observables' own force buffers: evaluating them never touches the run's
         self._api = (np.zeros((n, 3)), np.zeros((len(self.link_ij), 5)), np.zeros((n, 3, 2)),
                      np.zeros((n, 6)))
@@ -346,20 +351,26 @@ class Simulation:
         self.prm[E.P_OMEGA] = seg.omega
         self.prm[E.P_DRAG] = SETTLE_DRAG if (seg.stage < 0 and seg.omega == 0.0 and self.step < seg.end
                                              and seg is self.schedule[0]) else 0.0
-        fn = E.advance_parallel if self.parallel else E.advance_serial
         if self.parallel:
             numba.set_num_threads(self.threads)
         b = self.nb
         if self.disk_arrays is not None:
             from .engine_disks import advance_sim
             st = advance_sim(self, nsteps, b)
+        elif self.parallel:
+            st = E.advance_parallel(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts,
+                                    self.rb, self.size, self.grain, self.species, self.drive_of, self.drive_ref,
+                                    self.link_ij, self.link_blk, self.link_start, self.link_entries, b.pairs,
+                                    b.body_start, b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next,
+                                    b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR,
+                                    self.lane_force, self.force_buf, self.prm, self.clock, self.coef)
         else:
-            st = fn(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts, self.rb,
-                    self.size, self.grain, self.species, self.driven, self.drive_ref, self.link_ij,
-                    self.link_blk, self.link_start, self.link_entries, b.pairs, b.body_start,
-                    b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv,
-                    self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR, b.pair_out, self.link_out,
-                    self.force_buf, self.prm, self.clock, self.coef)
+            st = E.advance_serial(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts,
+                                  self.rb, self.size, self.grain, self.species, self.driven, self.drive_ref,
+                                  self.link_ij, self.link_blk, self.link_start, self.link_entries, b.pairs,
+                                  b.body_start, b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next,
+                                  b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR,
+                                  b.pair_out, self.link_out, self.force_buf, self.prm, self.clock, self.coef)
         if st != E.STATUS_OK:
             raise FloatingPointError(f"pair list overflow ({b.nl_int[3]} pairs for capacity "
                                      f"{len(b.pairs)}): overlaps have blown up")
