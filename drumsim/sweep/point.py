@@ -1,0 +1,132 @@
+"""Running one point (in a worker: a process-pool process, a Dask worker or this process)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+from .dask_backend import _dask_threads
+from .files import (
+    DONE_MARKER,
+    ERROR_LOG,
+    POINT_FILE,
+    RAN_MARKER,
+    STATUS_FILE,
+    _read_json,
+    _write_json,
+    atomic_write,
+    point_state,
+)
+from .spec import _one_line
+
+EXIT_NAMES = {0: "done", 1: "run failed", 2: "bad input", 75: "interrupted"}
+
+
+class PointFailed(Exception):
+    """``execute_run`` returned a non-zero exit code."""
+
+    def __init__(self, exit_code: int, message: str = ""):
+        super().__init__(exit_code, message)
+        self.exit_code = exit_code
+        self.message = message or EXIT_NAMES.get(exit_code, f"exit code {exit_code}")
+
+    def __str__(self) -> str:
+        return f"{self.message} (exit {self.exit_code})"
+
+
+def run_point(base_config: str, run_dir: str, overrides: dict[str, Any], threads: int | None = None,
+              resume: bool = False, quiet: bool = True) -> dict:
+    """Run one point (``drumsim.runner.execute_run``) and analyze it (``drumsim.analysis.analyze_run``);
+    return the summary. Raises ``PointFailed`` on a non-zero exit code.
+
+    Module-level and picklable so that process pools and Dask can ship it. The engine is imported
+    here, inside the worker, after ``NUMBA_NUM_THREADS`` has been set."""
+    from drumsim.analysis import analyze_run
+    from drumsim.runner import execute_run
+
+    d = Path(run_dir)
+    if not (d / RAN_MARKER).is_file():
+        code = execute_run(str(base_config), str(run_dir), dict(overrides), resume=resume, quiet=quiet,
+                           threads=threads)
+        if code != 0:
+            raise PointFailed(int(code))
+        atomic_write(d / RAN_MARKER, time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
+    console = None
+    if quiet:
+        from rich.console import Console
+
+        console = Console(quiet=True)
+    summary = analyze_run(str(run_dir), figures=True, movie=None, console=console)
+    return dict(summary) if summary is not None else {}
+
+
+def _clear_dir(d: Path) -> None:
+    if d.is_dir():
+        for p in d.iterdir():
+            if p.name == POINT_FILE:
+                continue
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+
+
+def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
+    """Run ``point_fn`` for one point and record the outcome in the point directory. Never raises an
+    ``Exception`` (the outcome is the returned dict), so one bad point cannot take the sweep down."""
+    d = Path(task["run_dir"])
+    t0 = time.time()
+    result = {"id": task["id"], "status": "failed", "exit_code": None, "error": None, "elapsed_s": 0.0,
+              "resumed": False, "host": socket.gethostname()}
+    try:
+        state = point_state(d)
+        if state == "done":
+            result.update(status="done", skipped=True, summary=(_read_json(d / DONE_MARKER) or {}).get("summary"))
+            return result
+        if state in ("failed", "stale"):
+            _clear_dir(d)
+        resume = state in ("interrupted", "analyze")
+        result["resumed"] = resume
+        d.mkdir(parents=True, exist_ok=True)
+        _write_json(d / POINT_FILE, {"id": task["id"], "overrides": task["overrides"], "sweep": task.get("sweep")})
+        with contextlib.suppress(FileNotFoundError):
+            (d / ERROR_LOG).unlink()
+        _write_json(d / STATUS_FILE, {"status": "running", "host": result["host"], "pid": os.getpid(),
+                                      "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "resume": resume})
+        threads = task.get("threads")
+        if threads is None:
+            threads = _dask_threads()
+        out = point_fn(task["base"], str(d), dict(task["overrides"]), threads, resume=resume,
+                       quiet=task.get("quiet", True))
+        if isinstance(out, bool) or (isinstance(out, int) and out != 0):
+            raise PointFailed(int(out))
+        summary = out if isinstance(out, dict) else {}
+        elapsed = round(time.time() - t0, 3)
+        _write_json(d / DONE_MARKER, {"id": task["id"], "overrides": task["overrides"], "summary": summary,
+                                      "elapsed_s": elapsed, "host": result["host"],
+                                      "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+        with contextlib.suppress(FileNotFoundError):
+            (d / STATUS_FILE).unlink()
+        result.update(status="done", exit_code=0, elapsed_s=elapsed, summary=summary)
+        return result
+    except Exception as e:  # noqa: BLE001 - reported, and the other points go on
+        if isinstance(e, PointFailed):
+            status = "interrupted" if e.exit_code == 75 else "failed"
+            result.update(status=status, exit_code=e.exit_code, error=str(e))
+        else:
+            result.update(status="failed", exit_code=None, error=f"{type(e).__name__}: {_one_line(e)}"[:500])
+            with contextlib.suppress(OSError):
+                d.mkdir(parents=True, exist_ok=True)
+                (d / ERROR_LOG).write_text(traceback.format_exc(), encoding="utf-8")
+        result["elapsed_s"] = round(time.time() - t0, 3)
+        with contextlib.suppress(OSError):
+            _write_json(d / STATUS_FILE, {"status": result["status"], "exit_code": result["exit_code"],
+                                          "error": result["error"], "host": result["host"],
+                                          "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+        return result
