@@ -1,4 +1,5 @@
-"""Collecting the points: ``summary.csv``, ``stats.csv``, the figures and the console tables."""
+"""Collecting the points: ``summary.csv`` and its sidecar ``summary.meta.json``, ``stats.csv``, the
+figures and the console tables."""
 
 from __future__ import annotations
 
@@ -11,7 +12,15 @@ import numbers
 from pathlib import Path
 from typing import Any, Iterable
 
-from .files import DONE_MARKER, STATUS_FILE, _read_json, atomic_write, point_state
+from .files import (
+    DONE_MARKER,
+    STATUS_FILE,
+    _read_json,
+    _write_json,
+    atomic_write,
+    point_state,
+)
+from .meta import META_FILE, constant_keys, meta_document, split_summary
 from .spec import Point, Sweep, _canonical
 
 # summary keys first in the CSV; the rich tables show the plotted keys, then TABLE_KEYS
@@ -99,12 +108,15 @@ def _fmt(v: object, exact: bool = False) -> str:
 
 def aggregate(sweep: Sweep, points: list[Point], out_dir: Path, results: dict[str, dict] | None = None,
               console=None) -> list[dict]:
-    """Collect every point's status and summary; write ``summary.csv``, ``stats.csv`` and the figures;
-    print a rich table. Returns the rows."""
+    """Collect every point's status and summary; write ``summary.csv`` (one row per point),
+    ``summary.meta.json`` (units of every column, the constants, the definitions), ``stats.csv`` and
+    the figures; print a rich table. Returns the rows."""
     results = results or {}
     swept = sweep.swept_keys
     set_keys = [k for k in sweep.set if k not in swept]
     rows: list[dict] = []
+    definitions: dict[str, str] = {}
+    units: dict[str, object] = {}
     for p in points:
         d = out_dir / "points" / p.id
         status, info = _disk_status(d)
@@ -117,23 +129,33 @@ def aggregate(sweep: Sweep, points: list[Point], out_dir: Path, results: dict[st
         row = {"id": p.id, "status": status, "seed": p.seed}
         for k in swept:
             row[k] = p.params.get(k)
-        for k in set_keys:
-            row[k] = p.overrides.get(k)
         row["exit_code"] = info.get("exit_code") if status != "done" else 0
         row["elapsed_s"] = info.get("elapsed_s") if status == "done" else (res or {}).get("elapsed_s")
         row["error"] = info.get("error") if status != "done" else None
-        row["_summary"] = _scalar_summary(summary)
+        row["_summary"], defs, declared = split_summary(_scalar_summary(summary))
+        for k, v in defs.items():  # the first point's wording; later ones differ only if the code changed
+            definitions.setdefault(k, v)
+        for k, v in declared.items():
+            units.setdefault(k, v)
         rows.append(row)
 
-    skeys = list(dict.fromkeys(k for r in rows for k in r["_summary"]))
+    # what is the same in every row goes to the sidecar, once
+    constants = {k: sweep.set[k] for k in set_keys}
+    done_summaries = [r["_summary"] for r in rows if r["status"] == "done"]
+    moved = constant_keys(done_summaries)
+    for k in moved:
+        constants[k] = done_summaries[0][k]
+    skeys = list(dict.fromkeys(k for r in rows for k in r["_summary"] if k not in moved))
     skeys = [k for k in HEADLINE_KEYS if k in skeys] + sorted(k for k in skeys if k not in HEADLINE_KEYS)
-    head = ["id", "status", "seed", *swept, *set_keys, "exit_code", "elapsed_s", "error"]
+    head = ["id", "status", "seed", *swept, "exit_code", "elapsed_s", "error"]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(head + skeys)
     for r in rows:
         w.writerow([_fmt(r.get(k), True) for k in head] + [_fmt(r["_summary"].get(k), True) for k in skeys])
     atomic_write(out_dir / "summary.csv", buf.getvalue())
+    _write_json(out_dir / META_FILE, meta_document(sweep, head + skeys, swept, constants, set_keys,
+                                                   definitions, units))
 
     # stats over seeds for each combination of the swept keys
     numeric = [k for k in skeys if any(isinstance(r["_summary"].get(k), (int, float))

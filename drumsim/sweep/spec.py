@@ -170,6 +170,7 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
         for v in s:
             if isinstance(v, bool) or not isinstance(v, int):
                 raise InputError(f"{where}: seeds: must be integers (got {_short(v)})")
+            _check_schema("seed", v, where, "seeds")  # the config's range of a seed
         if len(set(s)) != len(s):
             dup = next(v for v in s if s.count(v) > 1)
             raise InputError(f"{where}: seeds: {dup} is listed twice")
