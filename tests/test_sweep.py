@@ -276,6 +276,50 @@ def test_missing_sweep_file_is_input_error(tmp_path):
         sw.load_sweep(tmp_path / "nope.toml")
 
 
+# Every place a config key can appear in a sweep file: checked against the schema when the file
+# loads, so that a typo is one line and exit 2 before any point starts (not a failure of every point).
+SCHEMA_ERRORS = [
+    ('[grid]\n"grains.fil" = [0.3, 0.4]\n', "grid", "grains.fil"),
+    ('[grid.grains]\nfil = [0.3, 0.4]\n', "grid", "grains.fil"),               # a TOML table
+    ('[grid]\n"grains.fill" = [0.3, 1.5]\n', "grid", "grains.fill"),           # out of range
+    ('[zip]\n"grains.fil" = [0.3, 0.4]\n"beams.gamma" = [5.0, 6.0]\n', "zip", "grains.fil"),
+    ('[zip]\n"grains.fill" = [0.3, 0.4]\n"grains.shape" = ["squares", "circles"]\n', "zip", "grains.shape"),
+    ('[set]\n"grains.fil" = 0.3\n', "set", "grains.fil"),
+    ('[set]\ngrains.fil = 0.3\n', "set", "grains.fil"),                         # a TOML dotted key
+    ('[set]\n"grain.fill" = 0.3\n', "set", "grain.fill"),                       # an unknown section
+    ('[set]\n"time.dt" = "soon"\n', "set", "time.dt"),
+    ('seeds = [1, -1]\n', "seeds", "seed"),
+]
+
+
+@pytest.mark.parametrize("body,label,key", SCHEMA_ERRORS)
+def test_a_key_the_schema_does_not_allow_fails_before_any_point(tmp_path, body, label, key):
+    p = write_sweep(tmp_path, 'base = "base.toml"\n' + body)
+    rec = Recorder()
+    with pytest.raises(InputError) as ei:
+        sw.run_sweep(p, tmp_path / "out", console=quiet_console()[0], point_fn=rec)
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith(f"sw.toml: {label}: ") and key in msg, msg
+    assert rec.calls == [] and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("body,label,key", [SCHEMA_ERRORS[0], SCHEMA_ERRORS[3], SCHEMA_ERRORS[5],
+                                            SCHEMA_ERRORS[-1]], ids=["grid", "zip", "set", "seeds"])
+def test_a_schema_error_is_one_line_and_exit_2_on_the_command_line(tmp_path, body, label, key):
+    drumsim = Path(sys.executable).parent / "drumsim"
+    if not drumsim.exists():
+        pytest.skip("no drumsim script next to this Python")
+    p = write_sweep(tmp_path, 'base = "base.toml"\n' + body)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([str(drumsim), "sweep", str(p), "-o", str(tmp_path / "out")], capture_output=True,
+                       text=True, env=env, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert f"{label}: " in lines[0] and key in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 # --------------------------------------------------------------------------------------------------
 # Execution logic (in-process, injected point function)
 # --------------------------------------------------------------------------------------------------
@@ -508,6 +552,67 @@ def test_process_pool_sets_numba_threads_before_import(tmp_path):
     assert b["t0"] < a["t1"]
     assert {r["status"] for r in read_csv(out / "summary.csv")} == {"done"}
 
+def test_pool_workers_report_their_pids_and_dead_ones_are_not_listed():
+    from drumsim.sweep.pool import new_pool
+
+    pool, workers = new_pool(2, 1)
+    try:
+        pids = {f.result(timeout=120) for f in [pool.submit(os.getpid) for _ in range(4)]}
+        assert pids and os.getpid() not in pids
+        assert pids <= set(workers.live_pids())
+    finally:
+        pool.shutdown(wait=True)
+    assert workers.live_pids() == []  # never signal a pid that is no longer our worker
+    workers.close()
+
+
+WAIT_FOR_STOP = """\
+import json, os, signal, time
+from pathlib import Path
+from drumsim.sweep import PointFailed
+
+def point_fn(base_config, run_dir, overrides, threads, resume=False, quiet=True):
+    got = []
+    signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))  # as the engine does
+    Path(run_dir, "started").write_text(str(os.getpid()))
+    t0 = time.time()
+    while not got and time.time() - t0 < 30:
+        time.sleep(0.02)
+    Path(run_dir, "stopped.json").write_text(json.dumps({"signal": bool(got)}))
+    if got:
+        raise PointFailed(75)
+    return {"theta_c_deg": 1.0}
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_a_signal_to_the_sweep_alone_reaches_the_pool_workers(tmp_path, sig):
+    import signal
+
+    (tmp_path / "waitforstop.py").write_text(WAIT_FOR_STOP)
+    p = write_sweep(tmp_path, 'base = "base.toml"\nseeds = [1, 2]\n')
+    out = tmp_path / "out"
+    code = (f"import sys; sys.path[:0] = [{str(ROOT)!r}, {str(tmp_path)!r}]\n"
+            "import waitforstop\nfrom drumsim.sweep import run_sweep\n"
+            f"sys.exit(run_sweep({str(p)!r}, {str(out)!r}, jobs=2, point_fn=waitforstop.point_fn))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        t0 = time.time()
+        while len(list(out.glob("points/*/started"))) < 2:
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() - t0 < 120
+            time.sleep(0.05)
+        os.kill(proc.pid, getattr(signal, sig))  # the sweep process alone, not its process group
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 75, stdout + stderr
+    stops = [json.loads(f.read_text()) for f in out.glob("points/*/stopped.json")]
+    assert stops == [{"signal": True}] * 2
+    assert {r["status"] for r in read_csv(out / "summary.csv")} == {"interrupted"}
+
 
 # --------------------------------------------------------------------------------------------------
 # A real Dask cluster on loopback
@@ -575,11 +680,13 @@ def test_aggregation_csv_stats_and_figures(tmp_path):
     assert len(rows) == 6
     head = list(rows[0])
     assert head[:4] == ["id", "status", "seed", "grains.fill"]
-    assert "schedule.stage_rotations" in head and "theta_c_deg" in head and "stages" not in head
+    assert "theta_c_deg" in head and "stages" not in head
+    assert "schedule.stage_rotations" not in head  # the same in every row: in the sidecar
     for r in rows:
         assert float(r["theta_c_deg"]) == pytest.approx(20 + 10 * float(r["grains.fill"]) + int(r["seed"]))
         assert float(r["hysteresis"]) == pytest.approx(0.6 + 0.01 * int(r["seed"]) - 0.4)
-        assert r["schedule.stage_rotations"] == "0.25"
+    meta = json.loads((out / "summary.meta.json").read_text())
+    assert meta["constants"]["schedule.stage_rotations"]["value"] == 0.25
     stats = {r["grains.fill"]: r for r in read_csv(out / "stats.csv")}
     for fill in ("0.3", "0.5"):
         vals = [20 + 10 * float(fill) + s for s in (1, 2, 3)]
@@ -604,6 +711,79 @@ def test_seed_only_figure(tmp_path):
     assert st["n_points"] == "3" and st["n_done"] == "2"
     assert float(st["omega_cr_up_mean"]) == pytest.approx(0.62)  # seeds 1 and 3; 2 failed
     assert float(st["omega_cr_up_std"]) == pytest.approx(math.sqrt(2) * 0.01)
+
+
+def sidecar_point_fn(base_config, run_dir, overrides, threads, resume=False, quiet=True):
+    seed = int(overrides["seed"])
+    s = {"theta_c_deg": 20.0 + seed, "omega_cr_up": 0.6, "n_grains": 187, "sigma_threshold": 0.1,
+         "theta_com_source": "com observable", "note": f"seed {seed}", "stages": [],
+         "definitions": {"theta": "degrees, positive when the surface rises to the left"},
+         "units": {"theta_c_deg": "deg", "omega_cr_up": "s-1", "n_grains": "1", "note": None}}
+    if seed == 1:
+        s["extra"] = "only in one point"
+    return s
+
+
+def test_summary_csv_has_one_row_per_point_and_the_constants_in_a_sidecar(tmp_path):
+    p = write_sweep(tmp_path, """\
+        base = "base.toml"
+        seeds = [1, 2]
+        [grid]
+        "grains.fill" = [0.3, 0.4]
+        [set]
+        "schedule.stage_rotations" = 0.25
+        "drum.wall_size" = 0.15
+    """)
+    out = tmp_path / "out"
+    assert sw.run_sweep(p, out, console=quiet_console()[0], point_fn=sidecar_point_fn) == 0
+    with open(out / "summary.csv", newline="") as fh:
+        head = next(csv.reader(fh))
+    rows = read_csv(out / "summary.csv")
+    meta = json.loads((out / "summary.meta.json").read_text())
+    # nothing that is the same by construction or by definition is repeated in the rows
+    for gone in ("schedule.stage_rotations", "drum.wall_size", "sigma_threshold", "theta_com_source"):
+        assert gone not in head
+    assert not [c for c in head if c.startswith(("definitions.", "units."))]
+    # results stay, also one that happens to be equal everywhere, and text that differs or is missing
+    for kept in ("grains.fill", "seed", "theta_c_deg", "omega_cr_up", "n_grains", "note", "extra"):
+        assert kept in head
+    # the sidecar: every column in order with a unit, the constants with value and unit, definitions
+    assert [c["name"] for c in meta["columns"]] == head
+    unit = {c["name"]: c["unit"] for c in meta["columns"]}
+    assert unit["grains.fill"] == "1" and unit["elapsed_s"] == "s" and unit["theta_c_deg"] == "deg"
+    assert unit["omega_cr_up"] == "s-1" and unit["id"] is None and unit["note"] is None
+    c = meta["constants"]
+    assert c["schedule.stage_rotations"] == {"value": 0.25, "unit": "1", "doc": c["schedule.stage_rotations"]["doc"]}
+    assert (c["drum.wall_size"]["value"], c["drum.wall_size"]["unit"]) == (0.15, "cm")
+    assert (c["sigma_threshold"]["value"], c["theta_com_source"]["value"]) == (0.1, "com observable")
+    assert meta["definitions"] == {"theta": "degrees, positive when the surface rises to the left"}
+    # nothing is lost: a row and the constants together give the point's summary and overrides
+    pts = {q.id: q for q in sw.expand(sw.load_sweep(p))}
+    for r in rows:
+        q = pts[r["id"]]
+        got = {k: v for k, v in r.items() if v != "" and k not in ("id", "status", "exit_code", "elapsed_s")}
+        got.update({k: str(v["value"]) for k, v in c.items()})
+        want = {k: str(v) for k, v in sidecar_point_fn("", "", q.overrides, 1).items()
+                if k not in ("stages", "definitions", "units")}
+        want.update({k: str(v) for k, v in q.overrides.items()})
+        assert got == want
+    # stats.csv skips the constants too
+    with open(out / "stats.csv", newline="") as fh:
+        stats_head = next(csv.reader(fh))
+    assert "theta_c_deg_mean" in stats_head and not [h for h in stats_head if h.startswith("sigma_threshold")]
+
+
+def test_a_text_entry_that_differs_between_points_stays_a_column(tmp_path):
+    def fn(base_config, run_dir, overrides, threads, resume=False, quiet=True):
+        return {"theta_c_deg": 1.0, "theta_com_source": f"source {overrides['seed']}", "sigma_threshold": 0.1}
+
+    p = write_sweep(tmp_path, 'base = "base.toml"\nseeds = [1, 2]\n')
+    out = tmp_path / "out"
+    assert sw.run_sweep(p, out, console=quiet_console()[0], point_fn=fn) == 0
+    rows = read_csv(out / "summary.csv")
+    assert sorted(r["theta_com_source"] for r in rows) == ["source 1", "source 2"]
+    meta = json.loads((out / "summary.meta.json").read_text())
+    assert set(meta["constants"]) == {"sigma_threshold"}
 
 
 # --------------------------------------------------------------------------------------------------
