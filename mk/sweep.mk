@@ -32,7 +32,8 @@ SWEEP_DONE = $(patsubst %,$(SWEEP_OUT)/points/%/.sweep-done,$(SWEEP_IDS))
 
 .PHONY: sweep sweep-points sweep-list
 
-# every point, then the aggregation (skips the done points; writes summary.csv, stats.csv, figures/)
+# every point, then the aggregation (skips the done points; writes summary.csv and its sidecar
+# summary.meta.json, stats.csv, figures/)
 sweep: sweep-points
 	$(DRUMSIM) sweep $(SWEEP) -o $(SWEEP_OUT)
 
