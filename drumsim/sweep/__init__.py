@@ -4,8 +4,9 @@ executor (inline, a local process pool or a Dask cluster), analyze each and aggr
 Modules, one concept each: ``spec`` (the sweep file), ``grid`` (points and their ids), ``files``
 (point-directory markers and the atomic writer), ``point`` (running one point), ``pool`` (the local
 process pool and passing a stop to its workers), ``dask_backend``, ``executors`` (the one
-``concurrent.futures`` code path), ``collect`` (``summary.csv``, its sidecar, ``stats.csv``, figures,
-tables) and ``driver`` (``run_sweep``). Everything documented is importable from ``drumsim.sweep``.
+``concurrent.futures`` code path), ``collect`` (``summary.csv``, ``stats.csv``, figures, tables),
+``meta`` (the sidecar ``summary.meta.json``: units, constants, definitions) and ``driver``
+(``run_sweep``). Everything documented is importable from ``drumsim.sweep``.
 
 The command line (wired in ``drumsim/cli.py``) is::
 
@@ -50,30 +51,17 @@ recorded failure), only re-analyzes points whose run finished, and starts failed
 See ``docs/SWEEPS.md``.
 """
 
-# The names ``drumsim.sweep`` had as one module: the public ones below, and ``_cpu_count`` (tests).
+# The names ``drumsim.sweep`` had as one module: the public ones, and ``_cpu_count`` (tests).
 from .collect import HEADLINE_KEYS, TABLE_KEYS, aggregate, mean_std, plot_key  # noqa: F401
 from .driver import run_sweep
 from .files import (  # noqa: F401
-                    DONE_MARKER,
-                    ERROR_LOG,
-                    POINT_FILE,
-                    RAN_MARKER,
-                    STATUS_FILE,
-                    atomic_write,
-                    point_state,
+    DONE_MARKER, ERROR_LOG, POINT_FILE, RAN_MARKER, STATUS_FILE, atomic_write, point_state,
 )
 from .grid import expand, point_id  # noqa: F401
+from .meta import META_FILE  # noqa: F401
 from .point import EXIT_NAMES, PointFailed, run_point  # noqa: F401
 from .pool import PoolWorkers, _cpu_count, pool_threads  # noqa: F401
-from .spec import (  # noqa: F401
-                    ALLOWED_KEYS,
-                    DEFAULT_PLOT_KEY,
-                    PLOT_KEYS,
-                    PlotSpec,
-                    Point,
-                    Sweep,
-                    load_sweep,
-)
+from .spec import ALLOWED_KEYS, DEFAULT_PLOT_KEY, PLOT_KEYS, PlotSpec, Point, Sweep, load_sweep  # noqa: F401
 
 __all__ = [
     "Sweep",
