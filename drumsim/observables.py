@@ -1,23 +1,110 @@
 """Per-sample scalars of the state (DESIGN §4 observables), one Numba pass over bodies and pairs.
 
 Units: flows g·cm/s (areal masses, per cm of depth), energies erg, angles rad, torques dyn·cm.
+The table of every quantity written to a run directory (name, H5MD unit, shape, dtype, slot) is
+here: the trajectory writer and the reader use it (docs/RUNDIR.md).
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-NAMES = ("omega", "drum_angle", "stage", "branch", "flow_pos", "flow_neg", "theta_com", "com",
-         "kinetic_energy", "beam_energy", "n_contacts", "max_overlap", "mean_overlap", "n_fallback",
-         "wall_torque")
 
-UNITS = {"omega": "1/s", "drum_angle": "rad", "stage": "1", "branch": "1", "flow_pos": "g*cm/s",
-         "flow_neg": "g*cm/s", "theta_com": "rad", "com": "cm", "kinetic_energy": "erg",
-         "beam_energy": "erg", "n_contacts": "1", "max_overlap": "1", "mean_overlap": "1",
-         "n_fallback": "1", "wall_torque": "dyn*cm"}
+@dataclass(frozen=True)
+class Field:
+    """One quantity of the run directory (docs/RUNDIR.md).
 
-SHAPES = {name: ((2,) if name == "com" else ()) for name in NAMES}
+    ``unit``: the H5MD unit string (H5MD 1.1 units module: space-separated symbols with signed
+    integer powers, e.g. ``"cm s-1"``), None for a dimensionless count, index or ratio (H5MD:
+    no ``unit`` attribute). ``shape``: per row (per sample; per body for frame fields). ``slot``:
+    for observables, the first index of the value in the ``out`` array of :func:`measure` (None:
+    set from the schedule, not by the kernel).
+    """
+
+    name: str
+    unit: str | None
+    shape: tuple
+    dtype: type
+    slot: int | None
+    doc: str
+
+
+# Per-sample observables, in the order of /observables/<name> (DESIGN §4). The slots are where
+# measure() puts them; values_from_out() reads them back with this table.
+OBSERVABLES = (
+    Field("omega", "s-1", (), np.float64, None, "Ω of the drum, clockwise positive"),
+    Field("drum_angle", "rad", (), np.float64, None, "angle the ring has turned, clockwise positive"),
+    Field("stage", None, (), np.int64, None, "-1 while settling/relaxing, 0, 1, ... measured stages"),
+    Field("branch", None, (), np.int64, None, "+1 up, -1 down, 0 before the first stage"),
+    Field("flow_pos", "g cm s-1", (), np.float64, 0, "sum over grains of max(0, M v_x)"),
+    Field("flow_neg", "g cm s-1", (), np.float64, 1, "sum over grains of max(0, -M v_x)"),
+    Field("theta_com", "rad", (), np.float64, 2,
+          "atan2(-x_com, -y_com) of the grains' centre of mass about the drum centre: positive "
+          "when the bed rises on the left (a clockwise drum)"),
+    Field("com", "cm", (2,), np.float64, 3, "the grains' centre of mass"),
+    Field("kinetic_energy", "erg", (), np.float64, 5, "translational + rotational, bodies not driven"),
+    Field("beam_energy", "erg", (), np.float64, 6, "elastic energy of the beams"),
+    Field("n_contacts", None, (), np.int64, 7, "overlapping body pairs"),
+    Field("max_overlap", None, (), np.float64, 8, "largest overlap depth over the smaller grain size"),
+    Field("mean_overlap", None, (), np.float64, 9, "mean overlap depth over the smaller grain size"),
+    Field("n_fallback", None, (), np.int64, 10, "contacts that used the containment fallback"),
+    Field("wall_torque", "dyn cm", (), np.float64, 11,
+          "torque the ring exerts on the rest about the centre, clockwise positive"),
+)
+# the length of measure()'s out array
+OUT_SIZE = 12
+
+# Per-frame, per-body fields /particles/bodies/<name>/value [T, N, *shape].
+FRAME_FIELDS = (
+    Field("position", "cm", (2,), np.float64, None, "centroid of the body"),
+    Field("angle", "rad", (), np.float64, None, "orientation, counter-clockwise positive"),
+    Field("velocity", "cm s-1", (2,), np.float64, None, "velocity of the centroid"),
+    Field("angular_velocity", "rad s-1", (), np.float64, None, "counter-clockwise positive"),
+)
+
+# Static per-body fields /particles/bodies/<name> [N, *shape] (2D model: per cm of drum depth).
+BODY_FIELDS = (
+    Field("mass", "g", (), np.float64, None, "areal mass: g per cm of drum depth (2D model)"),
+    Field("inertia", "g cm2", (), np.float64, None,
+          "areal moment of inertia about the body's centroid, per cm of depth"),
+    Field("grain", None, (), np.int64, None, "grain index of the body, -1 for wall bodies"),
+    Field("species", None, (), np.int64, None,
+          "0 grain triangle, 1 grain disk, 2 free wall body, 3 driven wall body"),
+    Field("shape/vertices", "cm", (3, 2), np.float64, None,
+          "body-frame triangle vertices about the centroid (zeros for disks)"),
+    Field("shape/radius", "cm", (), np.float64, None,
+          "disk radius; for triangles the bounding radius about the centroid"),
+)
+
+BY_NAME = {f.name: f for f in OBSERVABLES + FRAME_FIELDS + BODY_FIELDS}
+
+# the unit spellings drumsim wrote before it used the H5MD grammar: readers accept them
+LEGACY_UNITS = {"1/s": "s-1", "cm/s": "cm s-1", "rad/s": "rad s-1", "g*cm/s": "g cm s-1",
+                "dyn*cm": "dyn cm", "g*cm^2": "g cm2", "1": None}
+
+NAMES = tuple(f.name for f in OBSERVABLES)
+UNITS = {f.name: f.unit for f in OBSERVABLES}
+SHAPES = {f.name: f.shape for f in OBSERVABLES}
+DTYPES = {f.name: f.dtype for f in OBSERVABLES}
+
+
+def values_from_out(out, omega, drum_angle, stage, branch) -> dict:
+    """The observables dict (name -> value, CGS as in :data:`OBSERVABLES`) from :func:`measure`'s
+    ``out`` [OUT_SIZE] and the schedule's Ω (1/s), ring angle (rad), stage and branch."""
+    vals = {"omega": float(omega), "drum_angle": float(drum_angle), "stage": int(stage),
+            "branch": int(branch)}
+    for f in OBSERVABLES:
+        if f.slot is None:
+            continue
+        if f.shape:
+            vals[f.name] = np.array(out[f.slot:f.slot + f.shape[0]], dtype=f.dtype)
+        elif f.dtype is np.int64:
+            vals[f.name] = int(out[f.slot])
+        else:
+            vals[f.name] = float(out[f.slot])
+    return vals
 
 
 @njit(cache=True)

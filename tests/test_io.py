@@ -18,10 +18,10 @@ from drumsim.io import TrajectoryWriter, read_checkpoint, write_checkpoint
 from drumsim.io.checkpoint import atomic_h5_file
 
 N = 7
-OBSERVABLES = {"omega": ("1/s", ()), "stage": ("1", ()), "com": ("cm", (2,)), "n_contacts": ("1", ())}
+OBSERVABLES = {"omega": ("s-1", ()), "stage": (None, ()), "com": ("cm", (2,)), "n_contacts": (None, ())}
 CONFIG_TEXT = 'seed = 1\n[drum]\ndiameter = 4.0\n'
-FRAME_FIELDS = {"position": ("cm", (N, 2)), "angle": ("rad", (N,)), "velocity": ("cm/s", (N, 2)),
-                "angular_velocity": ("rad/s", (N,))}
+FRAME_FIELDS = {"position": ("cm", (N, 2)), "angle": ("rad", (N,)), "velocity": ("cm s-1", (N, 2)),
+                "angular_velocity": ("rad s-1", (N,))}
 
 
 def make_meta(n=N):
@@ -131,14 +131,14 @@ def test_round_trip_over_segments_read_from_another_cwd(tmp_path, monkeypatch):
         assert f["h5md/creator"].attrs["version"] == "0.1.0"
         box = f["particles/bodies/box"]
         assert box.attrs["dimension"] == 2 and list(box.attrs["boundary"]) == ["none", "none"]
-        units = {"position": "cm", "angle": "rad", "velocity": "cm/s", "angular_velocity": "rad/s"}
-        for name, unit in units.items():
+        for name, (unit, _) in FRAME_FIELDS.items():
             assert f[f"particles/bodies/{name}/value"].attrs["unit"] == unit
             assert f[f"particles/bodies/{name}/time"].attrs["unit"] == "s"
         for name, (unit, _) in OBSERVABLES.items():
-            assert f[f"observables/{name}/value"].attrs["unit"] == unit
+            # dimensionless: no unit attribute (H5MD units module)
+            assert f[f"observables/{name}/value"].attrs.get("unit") == unit
             assert f[f"observables/{name}/time"].attrs["unit"] == "s"
-        for name, unit in {"mass": "g", "inertia": "g*cm^2", "shape/vertices": "cm", "shape/radius": "cm"}.items():
+        for name, unit in {"mass": "g", "inertia": "g cm2", "shape/vertices": "cm", "shape/radius": "cm"}.items():
             assert f[f"particles/bodies/{name}"].attrs["unit"] == unit
         assert "depth" in f["particles/bodies/mass"].attrs["description"]
         for name in ("mass", "inertia", "grain", "species"):

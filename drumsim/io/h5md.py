@@ -13,7 +13,12 @@ working directory see the data; only the environment variable HDF5_VDS_PREFIX wo
 
 Layout of a segment (internal): root attrs `format`, `version`, `index`; `/frames/{step, time,
 position, angle, velocity, angular_velocity}` and `/samples/{step, time, <observable>...}`, each with
-a leading row axis of that segment's frames (samples), possibly zero.
+a leading row axis of that segment's frames (samples), possibly zero. With per-contact output,
+`/frames/contact_count` (contacts of each frame) and `/contacts/{bodies, force, point}`, one row
+per contact, the frames' contacts one after the other.
+
+The layout of trajectory.h5 (units module, connectivity, the `/contacts` group) is documented in
+docs/RUNDIR.md; the names, units and shapes come from the table in drumsim/observables.py.
 """
 
 import os
@@ -24,20 +29,33 @@ import h5py
 import numpy as np
 
 from drumsim.errors import InputError
-from drumsim.io.checkpoint import atomic_h5_file
+from drumsim.io.atomic import atomic_h5_file
 from drumsim.io.rundir import ensure_space, fault
+from drumsim.observables import BODY_FIELDS, FRAME_FIELDS, OBSERVABLES
 
 TRAJECTORY = "trajectory.h5"
 SEGMENTS = "segments"
 SEGMENT_FORMAT = "drumsim-trajectory-segment"
 SEGMENT_VERSION = 1
-INTEGER_OBSERVABLES = frozenset({"stage", "branch", "n_contacts", "n_fallback"})
+INTEGER_OBSERVABLES = frozenset(f.name for f in OBSERVABLES if f.dtype is np.int64)
+# H5MD 1.1 units module: version 1.0; "SI" is the one system the module defines, and its symbol
+# table holds the CGS units drumsim writes (cm as c + m, g, dyn, erg, rad)
+UNITS_MODULE_VERSION = np.array([1, 0], dtype=np.int32)
+UNIT_SYSTEM = "SI"
+# per-contact output (docs/RUNDIR.md, "Contacts"): name -> (unit, per-row shape, dtype)
+CONTACT_FIELDS = {
+    "bodies": (None, (2,), np.int64),
+    "force": ("dyn", (2,), np.float64),
+    "point": ("cm", (2,), np.float64),
+}
 # Root attribute of trajectory.h5: "segmented" while it points into segments/, "final" afterwards.
 LAYOUT_ATTR = "drumsim_layout"
 
 _SEGMENT_NAME = re.compile(r"seg-(\d{6})\.h5(\.tmp)?$")
 _META_KEYS = ("mass", "inertia", "grain", "species", "vertices", "radius", "config_text",
               "drum_center", "drum_radius", "dt", "creator_version")
+# the table's name of each static field -> the meta key it comes from
+_BODY_META = {f.name: f.name.split("/")[-1] for f in BODY_FIELDS}
 _CHUNK_BYTES = 1 << 20
 
 
@@ -51,12 +69,21 @@ class _Rows:
         self.n = 0
 
     def append(self, row):
-        if self.n == len(self._data):
-            grown = np.empty((2 * self.n, *self.row_shape), self._data.dtype)
-            grown[: self.n] = self._data[: self.n]
-            self._data = grown
+        self._reserve(1)
         self._data[self.n] = row
         self.n += 1
+
+    def extend(self, rows):
+        """Append rows [k, *row_shape] at once (k may be 0)."""
+        self._reserve(len(rows))
+        self._data[self.n:self.n + len(rows)] = rows
+        self.n += len(rows)
+
+    def _reserve(self, k):
+        if self.n + k > len(self._data):
+            grown = np.empty((max(2 * len(self._data), self.n + k), *self.row_shape), self._data.dtype)
+            grown[: self.n] = self._data[: self.n]
+            self._data = grown
 
     @property
     def rows(self):
@@ -70,7 +97,8 @@ class TrajectoryWriter:
     """Buffers frames and observable samples and commits them as segments of `RUN/trajectory.h5`.
 
     Frames: position [T, N, 2] cm, angle [T, N] rad, velocity [T, N, 2] cm/s,
-    angular_velocity [T, N] rad/s, all float64, with step int64 [T] and time float64 [T] s.
+    angular_velocity [T, N] rad/s, all float64, with step int64 [T] and time float64 [T] s
+    (drumsim.observables.FRAME_FIELDS).
     Observables: one row per sample of each, value [S, *shape]; int64 for the counters in
     `INTEGER_OBSERVABLES`, float64 otherwise.
 
@@ -80,24 +108,23 @@ class TrajectoryWriter:
     meta : static data, CGS: `mass` [N] g and `inertia` [N] g*cm^2 (areal: per cm of depth),
         `grain` [N] int (-1 wall), `species` [N] int, `vertices` [N, 3, 2] cm (body frame, about
         the centroid), `radius` [N] cm, `config_text` (resolved TOML), `drum_center` (2,) cm,
-        `drum_radius` cm, `dt` s, `creator_version` str; optional `author` str.
-    observables : name -> (unit string, per-row shape), e.g. {"omega": ("1/s", ()), "com": ("cm", (2,))}.
+        `drum_radius` cm, `dt` s, `creator_version` str; optional `author` str and `links` [L, 2]
+        int (the bodies each beam joins: /connectivity/beams).
+    observables : name -> (H5MD unit string or None, per-row shape), e.g. {"omega": ("s-1", ()),
+        "com": ("cm", (2,))}; drumsim.observables.UNITS and SHAPES are the run's.
+    contacts : also record per-frame contacts (`add_frame(..., contacts=...)`, /contacts).
     resume_segments : None for a fresh run (existing segments are removed); k to resume from a
         checkpoint that recorded k segments: segments >= k are removed and numbering goes on at k.
     """
 
-    def __init__(self, run_dir, meta, observables, resume_segments=None):
+    def __init__(self, run_dir, meta, observables, resume_segments=None, contacts=False):
         self.run_dir = os.path.abspath(os.fspath(run_dir))
         self._segment_dir = os.path.join(self.run_dir, SEGMENTS)
         self._path = os.path.join(self.run_dir, TRAJECTORY)
         self._meta = _checked_meta(meta)
         n = len(self._meta["mass"])
-        self._frame_fields = {  # name -> (unit, per-frame shape, dtype)
-            "position": ("cm", (n, 2), np.float64),
-            "angle": ("rad", (n,), np.float64),
-            "velocity": ("cm/s", (n, 2), np.float64),
-            "angular_velocity": ("rad/s", (n,), np.float64),
-        }
+        self._frame_fields = {f.name: (f.unit, (n, *f.shape), f.dtype) for f in FRAME_FIELDS}
+        self.contacts = bool(contacts)
         if {"step", "time"} & observables.keys():
             raise ValueError("observables may not be called 'step' or 'time'")
         self._sample_fields = {
@@ -111,6 +138,12 @@ class TrajectoryWriter:
         for kind in self._buffers:
             self._buffers[kind]["step"] = _Rows((), np.int64)
             self._buffers[kind]["time"] = _Rows((), np.float64)
+        # every frame's contact count, over all committed segments (-> /contacts/offset)
+        self._contact_counts = np.zeros(0, dtype=np.int64)
+        if self.contacts:
+            self._buffers["frames"]["contact_count"] = _Rows((), np.int64)
+            self._buffers["contacts"] = {name: _Rows(shape, dtype)
+                                         for name, (_, shape, dtype) in CONTACT_FIELDS.items()}
         self._finalized = False
 
         if resume_segments is None:
@@ -121,6 +154,9 @@ class TrajectoryWriter:
             if resume_segments < 0:
                 raise ValueError(f"resume_segments must be >= 0, got {resume_segments}")
             self._segments = [self._read_segment_counts(i) for i in range(resume_segments)]
+            if self.contacts:
+                self._contact_counts = np.concatenate(
+                    [np.zeros(0, dtype=np.int64)] + [self._read_contact_counts(i) for i in range(resume_segments)])
         os.makedirs(self._segment_dir, exist_ok=True)
         # Point trajectory.h5 at the kept segments before deleting the others, so that it never
         # refers to a missing file.
@@ -132,13 +168,28 @@ class TrajectoryWriter:
         """Number of committed segments (what a checkpoint records for resuming)."""
         return len(self._segments)
 
-    def add_frame(self, step, time, position, angle, velocity, angular_velocity):
+    def add_frame(self, step, time, position, angle, velocity, angular_velocity, contacts=None):
         """Buffer one frame (copied): position [N, 2] cm, angle [N] rad, velocity [N, 2] cm/s,
-        angular_velocity [N] rad/s, at integer `step` and `time` s."""
+        angular_velocity [N] rad/s, at integer `step` and `time` s. With per-contact output,
+        `contacts` is a mapping with `bodies` [m, 2] int, `force` [m, 2] dyn, `point` [m, 2] cm
+        (drumsim.io.contacts.frame_contacts), m >= 0; without it, it must be None."""
         self._check_open()
         values = {"position": position, "angle": angle, "velocity": velocity,
                   "angular_velocity": angular_velocity}
+        if self.contacts != (contacts is not None):
+            raise ValueError("contacts: required with contacts=True, not allowed without")
+        rows = None
+        if contacts is not None:
+            rows = {name: np.asarray(contacts[name], dtype=dtype) for name, (_, _, dtype) in CONTACT_FIELDS.items()}
+            m = len(rows["bodies"])
+            for name, (_, shape, _) in CONTACT_FIELDS.items():
+                if rows[name].shape != (m, *shape):
+                    raise ValueError(f"contacts {name}: shape {rows[name].shape}, expected {(m, *shape)}")
+            values["contact_count"] = m
         self._append("frames", step, time, values)
+        if rows is not None:
+            for name, r in rows.items():
+                self._buffers["contacts"][name].extend(r)
 
     def add_sample(self, step, time, values):
         """Buffer one row of every observable: values name -> float or array of the declared shape."""
@@ -195,6 +246,8 @@ class TrajectoryWriter:
             if row.shape != buffers[name].row_shape:
                 raise ValueError(f"{name}: shape {row.shape}, expected {buffers[name].row_shape}")
         step, time = int(step), float(time)
+        if len(rows) != len(buffers) - 2:
+            raise ValueError(f"{kind}: got {sorted(rows)}, expected {sorted(set(buffers) - {'step', 'time'})}")
         buffers["step"].append(step)
         buffers["time"].append(time)
         for name, row in rows.items():
@@ -219,7 +272,11 @@ class TrajectoryWriter:
                 group = f.create_group(kind)
                 for name, buf in buffers.items():
                     group.create_dataset(name, data=buf.rows)
-        self._segments.append({kind: buffers["step"].n for kind, buffers in self._buffers.items()})
+        if self.contacts:
+            self._contact_counts = np.concatenate(
+                [self._contact_counts, self._buffers["frames"]["contact_count"].rows])
+        self._segments.append({kind: next(iter(buffers.values())).n if kind == "contacts" else buffers["step"].n
+                               for kind, buffers in self._buffers.items()})
         for buffers in self._buffers.values():
             for buf in buffers.values():
                 buf.clear()
@@ -238,10 +295,19 @@ class TrajectoryWriter:
                         if f[kind][name].shape[1:] != buf.row_shape:
                             raise InputError(f"{path}: {kind}/{name} has rows of shape "
                                              f"{f[kind][name].shape[1:]}, this run {buf.row_shape}")
-                    counts[kind] = len(f[kind]["step"])
+                    counts[kind] = len(f[kind]["bodies" if kind == "contacts" else "step"])
                 return counts
         except (OSError, KeyError) as e:
             raise InputError(f"cannot resume: segment {path} is missing or unreadable ({e})") from e
+
+    def _read_contact_counts(self, index):
+        path = os.path.join(self._segment_dir, self._segment_name(index))
+        with h5py.File(path, "r") as f:
+            counts = f["frames/contact_count"][...]
+        if counts.sum() != self._segments[index]["contacts"]:
+            raise InputError(f"cannot resume: {path} has {self._segments[index]['contacts']} contact rows, "
+                             f"its frames count {counts.sum()}")
+        return counts
 
     def _remove_segments_from(self, first):
         """Delete segments with index >= first and any stale .tmp files."""
@@ -267,6 +333,7 @@ class TrajectoryWriter:
             series = (("frames", "particles/bodies", self._frame_fields),
                       ("samples", "observables", self._sample_fields))
             f.require_group("observables")
+            frame_clock = None
             for kind, parent, fields in series:
                 counts = [segment[kind] for segment in self._segments]
                 clock = None  # step/time datasets, created once and hard-linked into every element
@@ -275,13 +342,36 @@ class TrajectoryWriter:
                     if clock is None:
                         clock = (self._series(group, "step", kind, (), np.int64, counts, final, copies),
                                  self._series(group, "time", kind, (), np.float64, counts, final, copies))
-                        clock[1].attrs["unit"] = "s"
+                        _set_unit(clock[1], "s")
                     else:
                         group["step"], group["time"] = clock
                     value = self._series(group, "value", kind, shape, dtype, counts, final, copies, source=name)
-                    value.attrs["unit"] = unit
+                    if unit:
+                        _set_unit(value, unit)
+                if kind == "frames":
+                    frame_clock = clock
+            if self.contacts:
+                self._write_contacts(f, frame_clock, final, copies)
             if copies:
                 self._copy_from_segments(copies)
+
+    def _write_contacts(self, f, frame_clock, final, copies):
+        """/contacts: per frame (step, time: the frames' clock) the rows offset[k]:offset[k+1] of
+        the flat bodies [M, 2], force [M, 2] dyn (on bodies[:, 1], by bodies[:, 0]) and point [M, 2] cm."""
+        group = f.create_group("contacts")
+        group.attrs["description"] = (
+            "per-frame contacts: frame k owns rows offset[k]:offset[k+1] of bodies, force, point; "
+            "force (dyn, per cm of depth) acts on bodies[:, 1] at point (cm), its negative on bodies[:, 0]")
+        group["step"], group["time"] = frame_clock
+        offset = group.create_dataset("offset", data=np.concatenate([[0], np.cumsum(self._contact_counts)])
+                                      .astype(np.int64))
+        offset.attrs["description"] = "[T + 1] first contact row of each frame, then the row count"
+        counts = [segment["contacts"] for segment in self._segments]
+        for name, (unit, shape, dtype) in CONTACT_FIELDS.items():
+            dset = self._series(group, name, "contacts", shape, dtype, counts, final, copies)
+            if unit:
+                _set_unit(dset, unit)
+        group["bodies"].attrs["particles_group"] = f["particles/bodies"].ref
 
     def _series(self, group, dset_name, kind, row_shape, dtype, counts, final, copies, source=None):
         """Create `group/dset_name` with rows from every segment's `kind/source`: virtual during
@@ -308,7 +398,7 @@ class TrajectoryWriter:
 
     def _copy_from_segments(self, copies):
         # One pass over the segments (one open file at a time), copying every dataset's rows.
-        starts = {kind: 0 for kind in ("frames", "samples")}
+        starts = {kind: 0 for kind in self._buffers}
         for index, counts in enumerate(self._segments):
             with h5py.File(os.path.join(self._segment_dir, self._segment_name(index)), "r") as src:
                 for dset, kind, name in copies:
@@ -317,6 +407,19 @@ class TrajectoryWriter:
                         dset[start:start + counts[kind]] = src[f"{kind}/{name}"][...]
             for kind in starts:
                 starts[kind] += counts[kind]
+
+    def _write_connectivity(self, f, bodies):
+        """H5MD 1.1 /connectivity: tuple lists of body ids (rows of /particles/bodies), enough to
+        rebuild the grains without drumsim: `grains` [G, K] (the bodies of grain g, -1 padded) and
+        `beams` [L, 2] (the bodies each beam joins, wall beams included). The body-frame shapes are
+        static: /particles/bodies/shape/vertices."""
+        conn = f.create_group("connectivity")
+        grains = conn.create_dataset("grains", data=_grain_table(self._meta["grain"]))
+        grains.attrs["description"] = "row g: the body ids of grain g, padded with -1 (wall bodies: grain -1, not listed)"
+        beams = conn.create_dataset("beams", data=self._meta["links"])
+        beams.attrs["description"] = "the two body ids each beam (elastic link) joins, grains' and wall elements'"
+        for dset in (grains, beams):
+            dset.attrs["particles_group"] = bodies.ref
 
     def _write_static(self, f):
         meta = self._meta
@@ -327,23 +430,21 @@ class TrajectoryWriter:
         creator.attrs["name"] = "drumsim"
         creator.attrs["version"] = meta["creator_version"]
 
+        units = h5md.create_group("modules/units")
+        units.attrs["version"] = UNITS_MODULE_VERSION
+        units.attrs.create("system", UNIT_SYSTEM, dtype=_ASCII)
+        units.attrs["description"] = "CGS units, written with the symbols of the H5MD SI table (cm, g, s, dyn, erg, rad)"
+
         bodies = f.create_group("particles/bodies")
         box = bodies.create_group("box")
         box.attrs["dimension"] = np.int32(2)
         box.attrs["boundary"] = ["none", "none"]
-        static = (
-            ("mass", "g", "areal mass: g per cm of drum depth (2D model)"),
-            ("inertia", "g*cm^2", "areal moment of inertia about the body's centroid, per cm of depth"),
-            ("grain", None, "grain index of the body, -1 for wall bodies"),
-            ("species", None, "0 grain triangle, 1 grain disk, 2 free wall body, 3 driven wall body"),
-            ("shape/vertices", "cm", "body-frame triangle vertices about the centroid (zeros for disks)"),
-            ("shape/radius", "cm", "disk radius; for triangles the bounding radius about the centroid"),
-        )
-        for path, unit, description in static:
-            dset = bodies.create_dataset(path, data=meta[path.split("/")[-1]])
-            if unit:
-                dset.attrs["unit"] = unit
-            dset.attrs["description"] = description
+        for field in BODY_FIELDS:
+            dset = bodies.create_dataset(field.name, data=meta[_BODY_META[field.name]])
+            if field.unit:
+                _set_unit(dset, field.unit)
+            dset.attrs["description"] = field.doc
+        self._write_connectivity(f, bodies)
 
         parameters = f.create_group("parameters")
         parameters.create_dataset("config", data=meta["config_text"], dtype=h5py.string_dtype())
@@ -352,6 +453,30 @@ class TrajectoryWriter:
         drum.attrs["radius"] = meta["drum_radius"]
         drum.attrs["dt"] = meta["dt"]
         drum.attrs["description"] = "center [2] and radius in cm; dt, the integration time step, in s"
+
+
+_ASCII = h5py.string_dtype("ascii")
+
+
+def _set_unit(dset, unit):
+    """The H5MD `unit` attribute: a scalar variable-length ASCII string (units module)."""
+    dset.attrs.create("unit", unit, dtype=_ASCII)
+
+
+def _grain_table(grain):
+    """[G, K] body ids of each grain (row g: grain g), padded with -1; K the most bodies of a grain."""
+    members = np.flatnonzero(grain >= 0)
+    if members.size == 0:
+        return np.zeros((0, 1), dtype=np.int64)
+    g = grain[members]
+    n_grains = int(g.max()) + 1
+    count = np.bincount(g, minlength=n_grains)
+    table = np.full((n_grains, max(1, int(count.max()))), -1, dtype=np.int64)
+    order = np.argsort(g, kind="stable")
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(members.size) - start[g[order]]
+    table[g[order], slot] = members[order]
+    return table
 
 
 def _checked_meta(meta):
@@ -373,6 +498,7 @@ def _checked_meta(meta):
         "dt": float(meta["dt"]),
         "creator_version": str(meta["creator_version"]),
         "author": str(meta.get("author") or os.environ.get("USER") or "unknown"),
+        "links": np.array(meta.get("links", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2),
     }
     n = len(out["mass"])
     expected = {"mass": (n,), "inertia": (n,), "grain": (n,), "species": (n,), "vertices": (n, 3, 2),
@@ -380,4 +506,6 @@ def _checked_meta(meta):
     for key, shape in expected.items():
         if out[key].shape != shape:
             raise ValueError(f"trajectory meta {key!r}: shape {out[key].shape}, expected {shape}")
+    if out["links"].size and not (0 <= out["links"].min() and out["links"].max() < n):
+        raise ValueError(f"trajectory meta 'links': body ids outside 0 … {n - 1}")
     return out
