@@ -75,13 +75,13 @@ def write_synthetic_run(run_dir, *, radius=2.0, side=0.15, wall_thickness=0.15,
                         sigma=None, v_surf=lambda w: 2.0 + 3.0 * w, flow_rows=5,
                         stage_time=2.0, relax_time=0.5, sample_interval=0.01,
                         frame_interval=0.1, keep_last=1.0, virtual=False, write_com=True,
-                        theta_com_convention="architecture", seed=0, n_wall=48):
+                        theta_com_convention="positive", seed=0, n_wall=48):
     """Write ``run_dir/{config.toml, trajectory.h5}``; return the truth as a dict.
 
     ``keep_last`` < 1 cuts the data of the last stage to that fraction (a stopped run).
     ``virtual``: frames and observables in two segment files behind virtual datasets, as during a
-    run. ``theta_com_convention``: "architecture" writes theta_com = atan2(x_com, −y_com) (negative
-    for the pile on the left), "positive" its negative. ``write_com``: also write the com observable.
+    run. ``theta_com_convention``: "positive" writes theta_com as drumsim defines it, atan2(−x_com,
+    −y_com) (positive for the pile on the left); "architecture" its negative (an old spelling). ``write_com``: also write the com observable.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -411,19 +411,24 @@ def test_analyze_run_before_the_first_stage_ends(tmp_path):
         assert (tmp_path / "run" / "analysis" / "figures" / name).stat().st_size > 1000
 
 
-@pytest.mark.parametrize("convention", ["architecture", "positive"])
-def test_analyze_running_virtual_run_resolves_theta_sign(tmp_path, convention):
-    # while running: virtual datasets over segments, no com observable, theta_com in either sign
+@pytest.mark.parametrize("convention", ["positive", "architecture"])
+def test_analyze_running_virtual_run_uses_theta_com_as_defined(tmp_path, convention):
+    # while running: virtual datasets over segments, no com observable: theta_com is read as the
+    # project defines it (positive for a bed rising on the left), never re-signed by guessing, so a
+    # file written with the other sign gives the other sign
     truth = write_synthetic_run(tmp_path / "run", virtual=True, write_com=False,
                                 theta_com_convention=convention)
     with h5py.File(tmp_path / "run" / "trajectory.h5", "r") as h:
         assert h["particles/bodies/position/value"].is_virtual
     summary = analyze_run(tmp_path / "run", figures=False, xdmf=False, **QUIET)
     assert summary["run_finalized"] is False
+    assert summary["theta_com_source"] == "theta_com observable"
+    sign = 1.0 if convention == "positive" else -1.0
     assert len(summary["stages"]) == len(truth["stages"])  # the last stage ran its full 2 s
     for got, want in zip(summary["stages"], truth["stages"]):
-        assert got["theta_com_deg"] == pytest.approx(want["theta_deg"], abs=1e-6)
-    assert summary["theta_c_deg"] == pytest.approx(25.0, abs=1e-6)
+        assert got["theta_com_deg"] == pytest.approx(sign * want["theta_deg"], abs=1e-6)
+    if convention == "positive":
+        assert summary["theta_c_deg"] == pytest.approx(25.0, abs=1e-6)
 
 
 def test_missing_or_truncated_segment_is_an_input_error(tmp_path):

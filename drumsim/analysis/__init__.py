@@ -2,7 +2,7 @@
 
 Entry point: :func:`analyze_run`. The measurements are freud-style objects in
 :mod:`drumsim.analysis.measures` (construct with parameters, ``.compute(...)``, read attributes),
-with pure numpy functions underneath; :mod:`~drumsim.analysis.reader` reads the run-directory
+with pure numpy functions underneath; :mod:`drumsim.io.reader` reads the run-directory
 contract, :mod:`~drumsim.analysis.stages` splits it into Ω stages, :mod:`~drumsim.analysis.plots`
 draws the figures and :mod:`~drumsim.analysis.movie` the movie.
 """
@@ -19,7 +19,7 @@ from .measures import (
     ThetaOmegaFit,
 )
 from .pipeline import STAGE_FIELDS, RunAnalysis, StageResult, analyze_run
-from .reader import RunData, open_run
+from drumsim.io.reader import RunData, open_run
 from .stages import Stage, StageTable
 
 __all__ = [

@@ -157,8 +157,7 @@ def theta_from_com(com) -> np.ndarray:
     centre, so the angle of the COM offset against the downward vertical is the surface's
     inclination at any fill. Returned as atan2(−x, −y): **positive when the COM is left of the
     centre**, i.e. when the surface rises to the left, the sense of the clockwise drum.
-    (ARCHITECTURE.md's ``theta_com`` observable is written as atan2(x, −y), which is the negative of
-    this for the same bed; see ``drumsim.analysis.pipeline`` for how the sign is resolved.)
+    This is the definition of the ``theta_com`` observable (drumsim.observables, docs/RUNDIR.md).
     """
     c = np.asarray(com, dtype=float)
     return np.arctan2(-c[..., 0], -c[..., 1])

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
-import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from drumsim.errors import InputError
+from drumsim.io.atomic import atomic_write_bytes, atomic_write_text
+from drumsim.io.tables import csv_text, write_table
 
 from .measures import (
     DEFAULT_SIGMA_THRESHOLD,
@@ -29,11 +28,12 @@ from .measures import (
     sigma_flow_windowed,
     theta_from_com,
 )
-from .reader import RunData
+from drumsim.io.reader import RunData
 from .stages import Stage, StageTable
 
-__all__ = ["analyze_run", "RunAnalysis", "StageResult", "STAGE_FIELDS", "atomic_write_bytes",
-           "atomic_write_text"]
+# atomic_write_bytes / atomic_write_text: re-exported from drumsim.io.atomic for older imports
+__all__ = ["analyze_run", "RunAnalysis", "StageResult", "STAGE_FIELDS", "STAGE_UNITS", "SUMMARY_UNITS",
+           "atomic_write_bytes", "atomic_write_text"]
 
 # One row of stages.csv / one entry of summary["stages"], in this order.
 STAGE_FIELDS = (
@@ -45,34 +45,45 @@ STAGE_FIELDS = (
     "overlap_mean", "sigma_flow_window", "sigma_flow_mid", "flux_mid_pos_mean", "flux_mid_neg_mean",
 )
 
+# Units of the stage fields (H5MD grammar, as in the trajectory; "1" dimensionless, "" text):
+# summary.json's "units" block and stages.units.csv (docs/RUNDIR.md).
+STAGE_UNITS = {
+    "index": "1", "branch": "", "omega": "s-1", "complete": "", "t_start": "s", "t_end": "s",
+    "duration": "s", "expected_duration": "s", "n_samples": "1", "n_frames": "1", "sigma_flow": "1",
+    "flow_pos_mean": "g cm s-1", "flow_pos_std": "g cm s-1", "flow_neg_mean": "g cm s-1",
+    "theta_com_deg": "degree", "theta_com_std_deg": "degree", "theta_fit_deg": "degree",
+    "theta_fit_std_deg": "degree", "v_surf_mean": "cm s-1", "v_surf_std": "cm s-1",
+    "n_avalanches": "1", "f_cum_max": "g cm", "flow_expected": "g cm s-1",
+    "flow_expected_grains": "g cm s-1", "mass_balance": "1", "mass_balance_neg": "1",
+    "mass_balance_grains": "1", "fill_com": "1", "overlap_max": "1", "overlap_mean": "1",
+    "sigma_flow_window": "1", "sigma_flow_mid": "1", "flux_mid_pos_mean": "g s-1",
+    "flux_mid_neg_mean": "g s-1",
+}
+# Units of the scalar summary keys; "incomplete_stages" entries carry omega (s-1) and durations (s).
+SUMMARY_UNITS = {
+    "theta_c_deg": "degree", "theta_c_err_deg": "degree", "omega_cr_up": "s-1", "omega_cr_down": "s-1",
+    "hysteresis": "s-1", "sigma_threshold": "1", "theta_quadratic_a": "degree s2",
+    "theta_quadratic_a_err": "degree s2", "theta_quad_residual_deg": "degree",
+    "theta_lin_residual_deg": "degree", "theta_lin_intercept_deg": "degree", "theta_lin_slope": "degree s",
+    "theta_c_up_deg": "degree", "theta_c_up_err_deg": "degree", "theta_c_down_deg": "degree",
+    "theta_c_down_err_deg": "degree", "theta_c_fit_deg": "degree", "theta_c_fit_err_deg": "degree",
+    "theta_com_source": "", "n_avalanches": "1", "mass_balance": "1", "overlap_max": "1",
+    "overlap_mean": "1", "n_stages_present": "1", "n_stages_complete": "1", "complete_stages": "1",
+    "incomplete_stages": "", "run_finalized": "", "drum_radius": "cm", "n_grains": "1",
+    "grain_size": "cm", "n_frames": "1", "n_samples": "1", "definitions": "", "stages": "",
+}
+STAGE_DESCRIPTIONS = {
+    "index": "stage index in schedule order", "branch": "up or down", "omega": "drum rotation rate",
+    "sigma_flow": "std/mean of flow_pos over the stage (paper Eq. 21)",
+    "theta_com_deg": "mean inclination from the centre of mass, positive when the bed rises on the left",
+    "theta_fit_deg": "mean inclination of the fitted free surface",
+    "v_surf_mean": "mean speed of the surface grains",
+}
+
 # σ_flow of f→ averaged over windows of this length (s), beside the instantaneous one
 FLOW_WINDOW = 0.1
 # the midline strip of the flux across x = 0 is this many grain sizes wide
 MIDLINE_WIDTH = 2.0
-
-
-# ------------------------------------------------------------------------------------------
-# atomic output
-
-
-def atomic_write_bytes(path, data: bytes):
-    """Write ``data`` to ``path`` through a temporary file in the same directory and os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def atomic_write_text(path, text: str):
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _clean(x):
@@ -150,7 +161,7 @@ def _nearest_sample(sample_step, sample_time, frame_step, frame_time):
 
 
 class RunAnalysis:
-    """All measurements of one run, computed from a :class:`~drumsim.analysis.reader.RunData`.
+    """All measurements of one run, computed from a :class:`~drumsim.io.reader.RunData`.
 
     Parameters: ``threshold`` (σ_flow threshold of Ω_cr), ``central_fraction`` (|x| < f·R is the
     central part used by the surface fit and ⟨v_s⟩), ``depth`` (surface layer, grain sizes),
@@ -170,27 +181,16 @@ class RunAnalysis:
         self.depth = float(depth)
         self.n_bins = n_bins
 
-    # -- θ_COM per sample, with its sign convention resolved -------------------------------------
-    def _theta_samples(self, run, com_frames, frame_to_sample):
+    # -- θ_COM per sample ---------------------------------------------------------------------
+    def _theta_samples(self, run):
+        """θ_COM [S] rad and where it came from. The ``theta_com`` observable is defined as
+        atan2(−x_com, −y_com) about the drum centre, positive when the bed rises on the left
+        (drumsim.observables); the ``com`` observable gives the same angle about the file's centre."""
         if "com" in run.samples and np.asarray(run.samples["com"]).ndim == 2:
             com = np.asarray(run.samples["com"], dtype=float) - run.center
             return theta_from_com(com), "com observable: atan2(-x, -y)"
         if "theta_com" in run.samples:
-            raw = np.asarray(run.samples["theta_com"], dtype=float)
-            # The ARCHITECTURE formula atan2(x_com, -y_com) is negative for a pile on the left;
-            # an engine may also have written the positive sense. Decide from the frames.
-            sign = -1.0
-            if com_frames.shape[0] and raw.size:
-                th_f = theta_from_com(com_frames)
-                r = raw[frame_to_sample]
-                ok = np.isfinite(th_f) & np.isfinite(r)
-                if ok.any():
-                    same = np.median(np.abs(r[ok] - th_f[ok]))
-                    flip = np.median(np.abs(-r[ok] - th_f[ok]))
-                    sign = 1.0 if same < flip else -1.0
-            desc = ("theta_com observable (already positive for a pile on the left)" if sign > 0
-                    else "theta_com observable negated (written as atan2(x, -y))")
-            return sign * raw, desc
+            return np.asarray(run.samples["theta_com"], dtype=float), "theta_com observable"
         return None, "grain positions in frames"
 
     def compute(self, run: RunData):
@@ -219,8 +219,7 @@ class RunAnalysis:
             run.samples.get("branch"), run.frame_time, run.frame_step)
         self.frame_to_sample = _nearest_sample(run.sample_step, run.sample_time, run.frame_step,
                                                run.frame_time)
-        self.theta_samples, self.theta_source = self._theta_samples(
-            run, self.com_frames, self.frame_to_sample)
+        self.theta_samples, self.theta_source = self._theta_samples(run)
 
         # surface, every frame
         n_bins = self.n_bins or max(8, int(2.0 * R / (1.5 * self.grain_size)))
@@ -358,20 +357,22 @@ class RunAnalysis:
                                  "y=0 of |y| dA), bed = circular segment matching the COM"),
             },
             "stages": [{k: r.values[k] for k in STAGE_FIELDS} for r in self.results],
+            "units": {**SUMMARY_UNITS, "stages": STAGE_UNITS,
+                      "incomplete_stages": {"omega": "s-1", "duration": "s", "expected_duration": "s"},
+                      "convention": "H5MD unit grammar (cm s-1, degree); 1: dimensionless; empty: text"},
         }
         return _clean(summary)
 
-    def stages_csv(self) -> str:
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(STAGE_FIELDS)
+    def stages_rows(self) -> list[list]:
+        """The rows of stages.csv (cells in :data:`STAGE_FIELDS` order; missing values empty)."""
+        rows = []
         for r in self.results:
-            row = []
-            for k in STAGE_FIELDS:
-                v = _clean(r.values[k])
-                row.append("" if v is None else v)
-            w.writerow(row)
-        return buf.getvalue()
+            cells = [_clean(r.values[k]) for k in STAGE_FIELDS]
+            rows.append(["" if v is None else v for v in cells])
+        return rows
+
+    def stages_csv(self) -> str:
+        return csv_text(STAGE_FIELDS, self.stages_rows())
 
     def snapshot_frame(self):
         """Frame for Fig. 4: the frame of the fastest surface flow (an avalanche) in the lowest-Ω
@@ -415,7 +416,8 @@ def _print_table(analysis: RunAnalysis, summary: dict, console):
 
 def analyze_run(run_dir, figures=True, movie=None, console=None, *, xdmf=True,
                 threshold=DEFAULT_SIGMA_THRESHOLD) -> dict:
-    """Analyse a run directory; write ``RUN/analysis/{summary.json, stages.csv, figures/*.png}``.
+    """Analyse a run directory; write ``RUN/analysis/{summary.json, stages.csv, stages.units.csv,
+    figures/*.png}`` (docs/RUNDIR.md).
 
     ``figures``: write the six figures (Figs. 4–9 of the paper). ``movie``: None, "gif" (matplotlib
     PillowWriter) or "mp4" (matplotlib's ffmpeg writer; ffmpeg must be on PATH) →
@@ -442,7 +444,8 @@ def analyze_run(run_dir, figures=True, movie=None, console=None, *, xdmf=True,
             raise InputError(f"{out_dir}: cannot create ({exc.strerror})") from None
         atomic_write_text(out_dir / "summary.json",
                           json.dumps(summary, indent=2, allow_nan=False) + "\n")
-        atomic_write_text(out_dir / "stages.csv", analysis.stages_csv())
+        write_table(out_dir / "stages.csv", STAGE_FIELDS, analysis.stages_rows(), STAGE_UNITS,
+                    STAGE_DESCRIPTIONS)
         if figures:
             from .plots import write_figures
 

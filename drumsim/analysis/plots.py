@@ -19,6 +19,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from drumsim.io.atomic import atomic_write_bytes
 from drumsim.io.xdmf import world_vertices
 
 from .measures import PAPER_THETA_C_DEG
@@ -331,8 +332,6 @@ def plot_theta_omega(results, fits) -> Figure:
 
 
 def _save(fig: Figure, path: Path):
-    from .pipeline import atomic_write_bytes
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     atomic_write_bytes(path, buf.getvalue())

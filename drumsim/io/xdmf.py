@@ -83,9 +83,9 @@ def write_xdmf(run_dir, chunk: int = 128) -> Path:
     """Write ``RUN/trajectory-polygons.h5`` and ``RUN/trajectory.xdmf``; returns the .xdmf path.
 
     Raises InputError if the run directory or its trajectory is not readable (same checks as
-    :func:`drumsim.analysis.reader.open_run`).
+    :func:`drumsim.io.reader.open_run`).
     """
-    from drumsim.analysis.reader import RunData  # the one reader of the run-directory contract
+    from drumsim.io.reader import RunData  # the one reader of the run-directory contract
 
     run_dir = Path(run_dir)
     poly_path = run_dir / POLYGONS_NAME

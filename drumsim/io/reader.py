@@ -1,7 +1,9 @@
-"""Read a run directory (DESIGN §4, ARCHITECTURE.md) for analysis.
+"""Read a run directory (docs/RUNDIR.md) for analysis: the reader beside the writers.
 
 Only the run-directory contract is used: ``RUN/trajectory.h5`` (H5MD, possibly made of virtual
-datasets over segment files while the run is going) and ``RUN/config.toml``. Everything that is
+datasets over segment files while the run is going) and ``RUN/config.toml``. Names, units and
+shapes come from the table in :mod:`drumsim.observables`, which the writer uses too; a dataset
+whose ``unit`` attribute names another unit is refused (older spellings such as ``cm/s`` are read). Everything that is
 wrong with the input becomes an :class:`~drumsim.errors.InputError` whose one-line message names
 the file and the problem.
 """
@@ -17,6 +19,7 @@ import h5py
 import numpy as np
 
 from drumsim.errors import InputError
+from drumsim.observables import BY_NAME, LEGACY_UNITS, OBSERVABLES
 
 try:  # Python ≥ 3.11
     import tomllib
@@ -40,8 +43,7 @@ _REQUIRED = (
 )
 
 # Observables read onto the common sample grid (the first four are required).
-_SAMPLE_NAMES = ("omega", "stage", "flow_pos", "flow_neg", "branch", "theta_com", "com",
-                 "drum_angle", "max_overlap", "mean_overlap", "n_contacts", "kinetic_energy")
+_SAMPLE_NAMES = tuple(f.name for f in OBSERVABLES)
 
 
 def _one_line(text) -> str:
@@ -118,6 +120,18 @@ def _open_h5(path: Path) -> h5py.File:
         raise InputError(f"{path}: truncated or corrupt HDF5 file ({detail or 'unreadable'})") from None
 
 
+def _check_unit(path: Path, ds, name: str):
+    """Refuse a dataset of a known quantity whose ``unit`` names another unit than drumsim's."""
+    field = BY_NAME.get(name)
+    if field is None or "unit" not in ds.attrs:
+        return
+    raw = ds.attrs["unit"]
+    unit = raw.decode() if isinstance(raw, bytes) else str(raw)
+    if unit != field.unit and LEGACY_UNITS.get(unit, "?") != field.unit:
+        raise InputError(f"{path}: {ds.name} has unit {unit!r}; drumsim reads {name} in "
+                         f"{field.unit or 'no unit (dimensionless)'!s}")
+
+
 def _read(path: Path, ds, sel=()):
     try:
         return ds[sel]
@@ -188,6 +202,9 @@ class RunData:
                     if "shape/vertices" in pb else np.zeros((N, 3, 2)))
         radius = (np.asarray(_read(path, pb["shape/radius"]), dtype=float)
                   if "shape/radius" in pb else np.zeros(N))
+        for name in ("mass", "inertia", "shape/vertices", "shape/radius"):
+            if name in pb:
+                _check_unit(path, pb[name], name)
         if not (grain.shape == species.shape == (N,) and vertices.shape == (N, 3, 2)
                 and radius.shape == (N,) and inertia.shape == (N,)):
             raise InputError(f"{path}: inconsistent body arrays under /particles/bodies")
@@ -198,6 +215,7 @@ class RunData:
         lengths = []
         for name in names:
             ds = pb[name]["value"]
+            _check_unit(path, ds, name)
             want = (N, 2) if name != "angle" else (N,)
             if ds.shape[1:] != want:
                 raise InputError(f"{path}: /particles/bodies/{name}/value has shape {ds.shape}, "
@@ -223,6 +241,7 @@ class RunData:
             g = obs[name]
             if not isinstance(g, h5py.Group) or "value" not in g:
                 continue
+            _check_unit(path, g["value"], name)
             value = np.asarray(_read(path, g["value"]))
             time = np.asarray(_read(path, g["time"]), dtype=float) if "time" in g else None
             step = np.asarray(_read(path, g["step"]), dtype=np.int64) if "step" in g else None
@@ -346,6 +365,29 @@ class RunData:
                 except OSError as exc:
                     raise InputError(f"{found[0]}: segment of {path.name} is not readable "
                                      f"({_one_line(exc)})") from None
+
+    # -- contacts --------------------------------------------------------------------------
+    @property
+    def has_contacts(self) -> bool:
+        """True when the run recorded per-frame contacts (``output.contacts = true``)."""
+        return "contacts/offset" in self._f
+
+    def read_contacts(self, frame: int) -> dict:
+        """The contacts of frame ``frame`` (docs/RUNDIR.md, "Contacts"): dict with ``bodies [m, 2]``
+        (body ids), ``force [m, 2]`` dyn (on bodies[:, 1]; the negative on bodies[:, 0]) and
+        ``point [m, 2]`` cm (where it acts, in the file's frame). InputError without contacts."""
+        path = self.trajectory_path
+        if not self.has_contacts:
+            raise InputError(f"{path}: no per-contact output (run with output.contacts = true)")
+        g = self._f["contacts"]
+        offset = _read(path, g["offset"])
+        if not 0 <= frame < len(offset) - 1:
+            raise InputError(f"{path}: frame {frame} has no contacts record (0 … {len(offset) - 2})")
+        lo, hi = int(offset[frame]), int(offset[frame + 1])
+        if not 0 <= lo <= hi <= g["bodies"].shape[0]:
+            raise InputError(f"{path}: /contacts/offset[{frame}:{frame + 2}] = {lo}, {hi} lies outside "
+                             f"the {g['bodies'].shape[0]} contact rows")
+        return {name: np.asarray(_read(path, g[name], slice(lo, hi))) for name in ("bodies", "force", "point")}
 
     # -- frames ----------------------------------------------------------------------------
     def read_frames(self, start: int, stop: int, names=("position", "angle", "velocity")):
