@@ -86,41 +86,34 @@ def _hdf_items(root):
 
 
 def _check_xdmf(run_dir: Path, n_frames: int, times):
-    xdmf = run_dir / "trajectory.xdmf"
-    root = ET.parse(xdmf).getroot()
+    """The layout every reader takes: temporal collections of uniform grids straight under the
+    Domain, plain HDF DataItems only (no HyperSlab), every dataset present with its dimensions."""
+    root = ET.parse(run_dir / "trajectory.xdmf").getroot()
     assert root.tag == "Xdmf" and root.get("Version") == "3.0"
-    coll = root.find("Domain/Grid")
-    assert coll.get("GridType") == "Collection" and coll.get("CollectionType") == "Temporal"
-    frames = coll.findall("Grid")
-    assert len(frames) == n_frames
-    assert [float(f.find("Time").get("Value")) for f in frames] == pytest.approx(list(times))
+    collections = root.findall("Domain/Grid")
+    assert collections
+    for coll in collections:
+        assert coll.get("GridType") == "Collection" and coll.get("CollectionType") == "Temporal"
+        frames = coll.findall("Grid")
+        assert len(frames) == n_frames
+        assert all(f.get("GridType") == "Uniform" for f in frames)  # no nested collection
+        assert [float(f.find("Time").get("Value")) for f in frames] == pytest.approx(list(times))
+        for f in frames:
+            assert len(f.find("Topology").findall("DataItem")) == 1
+            assert len(f.find("Geometry").findall("DataItem")) == 1
+    assert not [el for el in root.iter("DataItem") if el.get("ItemType") == "HyperSlab"]
     n_items = 0
     for el, fname, dset, dims in _hdf_items(root):
-        path = run_dir / fname
-        assert path.is_file()
-        with h5py.File(path, "r") as h:
+        with h5py.File(run_dir / fname, "r") as h:
             assert dset in h, dset
             assert h[dset].shape == dims, (dset, h[dset].shape, dims)
         n_items += 1
     assert n_items > 0
-    # hyperslab selections lie inside their datasets and match the declared result shape
-    for hs in root.iter("DataItem"):
-        if hs.get("ItemType") != "HyperSlab":
-            continue
-        sel, data = hs.findall("DataItem")
-        rank = len(data.get("Dimensions").split())
-        vals = np.array(sel.text.split(), dtype=int).reshape(3, rank)
-        start, stride, count = vals
-        full = np.array(data.get("Dimensions").split(), dtype=int)
-        assert np.all(start + (count - 1) * stride < full)
-        assert tuple(count) == tuple(int(x) for x in hs.get("Dimensions").split())
-    for grid in root.iter("Grid"):
-        topo = grid.find("Topology")
-        if topo is not None and topo.get("TopologyType") == "Triangle":
-            n = int(topo.get("NumberOfElements"))
-            conn = topo.find("DataItem")
-            assert tuple(int(x) for x in conn.get("Dimensions").split()) == (n, 3)
     return root
+
+
+def _frame(h, kind, k, name):
+    return h[f"{kind}/frames/{k:06d}/{name}"][...]
 
 
 def test_write_xdmf_hand_made(tmp_path):
@@ -130,7 +123,7 @@ def test_write_xdmf_hand_made(tmp_path):
     assert xdmf == run / "trajectory.xdmf"
     root = _check_xdmf(run, 2, [0.0, 0.01])
     with h5py.File(run / "trajectory-polygons.h5", "r") as h:
-        v = h["triangles/vertices"][...]
+        v = np.stack([_frame(h, "triangles", k, "points") for k in range(2)])
         assert v.shape == (2, 9, 3)  # 3 triangles (2 grain + 1 wall), 3 vertices each, xyz
         assert np.all(v[..., 2] == 0)
         assert list(h["triangles/body"][...]) == [0, 1, 2]
@@ -146,35 +139,67 @@ def test_write_xdmf_hand_made(tmp_path):
                 Rm = np.array([[c, -s], [s, c]])
                 want = position[k, b] + vertices[b] @ Rm.T
                 assert np.allclose(v[k, 3 * j:3 * j + 3, :2], want, atol=1e-6)
-        assert np.allclose(h["triangles/speed"][...], [[5.0, 0.0, 1.0], [1.0, 10.0, math.sqrt(2)]])
+        speed = np.stack([_frame(h, "triangles", k, "speed") for k in range(2)])
+        assert np.allclose(speed, [[5.0, 0.0, 1.0], [1.0, 10.0, math.sqrt(2)]])
         assert np.array_equal(h["triangles/connectivity"][...], np.arange(9).reshape(3, 3))
-        assert h["disks/position"].shape == (2, 1, 3)
-        assert np.allclose(h["disks/position"][:, 0, :2], position[:, 3])
+        assert np.allclose([_frame(h, "disks", k, "points")[0, :2] for k in range(2)], position[:, 3])
         assert np.allclose(h["disks/radius"][...], [0.25])
-        assert np.allclose(h["disks/speed"][...], [[2.0], [0.5]])
-    # per frame: a triangle grid and a disk grid
-    frame = root.find("Domain/Grid").findall("Grid")[1]
-    names = [g.get("Name") for g in frame.findall("Grid")]
-    assert names == ["triangles", "disks"]
-    assert frame.find("Grid/Topology").get("NumberOfElements") == "3"
-    assert not list(run.glob(".*tmp*"))
+        assert np.allclose([_frame(h, "disks", k, "speed") for k in range(2)], [[2.0], [0.5]])
+    # disks first, the triangles last (the collection meshio reads)
+    assert [g.get("Name") for g in root.findall("Domain/Grid")] == ["disks", "triangles"]
+    frame = root.findall("Domain/Grid")[1].findall("Grid")[1]
+    assert frame.find("Topology").get("NumberOfElements") == "3"
+    assert not list(run.glob("*tmp*"))
 
 
-def test_write_xdmf_synthetic_run(tmp_path):
-    truth = write_synthetic_run(tmp_path / "run", frame_interval=0.5)
-    write_xdmf(tmp_path / "run")
-    with h5py.File(tmp_path / "run" / "trajectory.h5", "r") as h:
+def test_meshio_time_series_reads_moving_triangles(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    run = tmp_path / "run"
+    truth = write_synthetic_run(run, frame_interval=0.5)
+    write_xdmf(run)
+    with h5py.File(run / "trajectory.h5", "r") as h:
         times = h["particles/bodies/position/time"][...]
-        pos = h["particles/bodies/position/value"][-1]
-        ang = h["particles/bodies/angle/value"][-1]
+        pos = h["particles/bodies/position/value"][...]
+        ang = h["particles/bodies/angle/value"][...]
+        vel = h["particles/bodies/velocity/value"][...]
         verts = h["particles/bodies/shape/vertices"][...]
-    _check_xdmf(tmp_path / "run", truth["n_frames"], times)
-    with h5py.File(tmp_path / "run" / "trajectory-polygons.h5", "r") as h:
-        v = h["triangles/vertices"]
-        assert v.shape == (truth["n_frames"], 3 * truth["n_bodies"], 3)
-        assert "disks" not in h
-        want = world_vertices(pos, ang, verts).reshape(-1, 2)
-        assert np.allclose(v[-1][:, :2], want, atol=2e-6)
+    _check_xdmf(run, truth["n_frames"], times)
+    world = world_vertices(pos, ang, verts).reshape(len(times), -1, 2)
+    with meshio.xdmf.TimeSeriesReader(str(run / "trajectory.xdmf")) as reader:
+        points, cells = reader.read_points_cells()
+        assert reader.num_steps == truth["n_frames"]
+        assert [c.type for c in cells] == ["triangle"]
+        assert cells[0].data.shape == (truth["n_bodies"], 3)
+        assert np.allclose(points[:, :2], world[0], atol=2e-6)
+        for k in (0, len(times) // 2, len(times) - 1):
+            t, point_data, cell_data = reader.read_data(k)
+            assert t == pytest.approx(times[k])
+            # the moving geometry: each frame's points as point data
+            assert np.allclose(point_data["position"][:, :2], world[k], atol=2e-6)
+            assert np.allclose(cell_data["speed"][0], np.hypot(vel[k, :, 0], vel[k, :, 1]), rtol=1e-6)
+            assert np.array_equal(cell_data["body"][0], np.arange(truth["n_bodies"]))
+        # a frame's triangle k is made of points 3k..3k+2: the cells rebuild every body
+        assert np.array_equal(cells[0].data, np.arange(3 * truth["n_bodies"]).reshape(-1, 3))
+
+
+def test_meshio_time_series_reads_disks(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    run = tmp_path / "run"
+    position, _, velocity, _ = _tiny_run(run)
+    with h5py.File(run / "trajectory.h5", "a") as h:  # make it a disk-only run
+        h["particles/bodies/shape/vertices"][...] = 0.0
+    write_xdmf(run)
+    root = _check_xdmf(run, 2, [0.0, 0.01])
+    assert [g.get("Name") for g in root.findall("Domain/Grid")] == ["disks"]
+    with meshio.xdmf.TimeSeriesReader(str(run / "trajectory.xdmf")) as reader:
+        points, cells = reader.read_points_cells()
+        assert [c.type for c in cells] == ["vertex"] and cells[0].data.shape == (4, 1)
+        assert np.allclose(points[:, :2], position[0])
+        t, point_data, _ = reader.read_data(1)
+        assert t == pytest.approx(0.01)
+        assert np.allclose(point_data["position"][:, :2], position[1])
+        assert np.allclose(point_data["speed"], np.hypot(velocity[1, :, 0], velocity[1, :, 1]))
+        assert np.allclose(point_data["radius"], [1.5, 0.8, 0.2, 0.25])
 
 
 def test_write_xdmf_bad_input(tmp_path):

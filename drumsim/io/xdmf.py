@@ -1,30 +1,36 @@
 """ParaView sidecar: the trajectory as world-frame polygons over time (XDMF 3 + HDF5).
 
-``write_xdmf(RUN)`` reads ``RUN/trajectory.h5`` and writes
+``write_xdmf(RUN)`` reads ``RUN/trajectory.h5`` and writes (docs/RUNDIR.md, "XDMF"):
 
 * ``RUN/trajectory-polygons.h5``:
 
   - ``/time [T]`` s, ``/step [T]``
-  - ``/triangles/vertices [T, 3·Nt, 3]`` float32 cm: world-frame vertices of every triangle body
-    (x, y, z = 0), triangle k owning rows 3k..3k+2; ``/triangles/connectivity [Nt, 3]``;
-    ``/triangles/speed [T, Nt]`` cm/s (|v| of the body's centroid); ``/triangles/species [Nt]``,
-    ``/triangles/grain [Nt]``, ``/triangles/body [Nt]`` (index into the trajectory's bodies)
-  - ``/disks/position [T, Nd, 3]`` float32 cm, ``/disks/radius [Nd]`` cm, ``/disks/speed [T, Nd]``,
-    ``/disks/species``, ``/disks/grain``, ``/disks/body`` (only if the run has disk bodies)
+  - ``/triangles/connectivity [Nt, 3]`` (triangle k owns points 3k..3k+2), ``/triangles/species``,
+    ``/triangles/grain``, ``/triangles/body [Nt]`` (index into the trajectory's bodies);
+    per frame k ``/triangles/frames/<k:06d>/points [3·Nt, 3]`` float32 cm (world-frame vertices, z = 0)
+    and ``/triangles/frames/<k:06d>/speed [Nt]`` float32 cm/s (|v| of the body's centroid)
+  - ``/disks/connectivity [Nd, 1]``, ``/disks/radius [Nd]`` cm, ``/disks/species``, ``/disks/grain``,
+    ``/disks/body``; per frame ``/disks/frames/<k:06d>/points [Nd, 3]`` (centres) and ``speed [Nd]``
+    (only if the run has disk bodies)
 
-* ``RUN/trajectory.xdmf``: a temporal collection with, per frame, a spatial collection of a
-  ``Triangle`` grid (cell attributes speed, species, grain) and a ``Polyvertex`` grid of disk centres
-  (node attributes radius, speed, species, grain), the heavy data referenced as HyperSlabs of the
-  datasets above.
+* ``RUN/trajectory.xdmf``: per body kind (disks first, then triangles) a temporal collection of
+  uniform grids, one per frame, each with its ``Time``, a ``Triangle`` (or ``Polyvertex``) topology
+  and an ``XYZ`` geometry, both plain HDF DataItems (no HyperSlab, no nested collection), cell
+  attributes ``speed``, ``species``, ``grain``, ``body`` (disks: node attributes, plus ``radius``),
+  and the node attribute ``position``, the same dataset as the geometry.
+
+ParaView and VTK read the moving geometry frame by frame. meshio's ``xdmf.TimeSeriesReader`` reads
+the last collection (the triangles when there are any); it takes the points of the first frame
+only, so each frame's points are also its point data ``position``. (``meshio.read`` reads files of
+one grid, not time series.)
 
 World vertices are position + R(angle)·vertices, R the counter-clockwise rotation (angles in rad,
 counter-clockwise positive, ARCHITECTURE.md). Coordinates are float32 (≈ 0.2 µm at 2 cm), enough
-for viewing and half the size. Both files are written to temporary names and renamed into place.
+for viewing and half the size. Both files are written atomically (drumsim.io.atomic).
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from xml.sax.saxutils import escape
 
@@ -32,6 +38,7 @@ import h5py
 import numpy as np
 
 from drumsim.errors import InputError
+from drumsim.io.atomic import atomic_h5_file, atomic_write_text
 
 __all__ = ["world_vertices", "write_xdmf", "POLYGONS_NAME", "XDMF_NAME"]
 
@@ -54,36 +61,93 @@ def world_vertices(position, angle, vertices):
     return np.stack([x, y], axis=-1)
 
 
-def _tmp(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
-def _hyperslab(k, shape, dataset, number_type="Float", precision=4, fname=POLYGONS_NAME):
-    """XML of a HyperSlab selecting frame ``k`` of a dataset of ``shape`` (T, ...)."""
-    rank = len(shape)
-    start = [k] + [0] * (rank - 1)
-    stride = [1] * rank
-    count = [1] + list(shape[1:])
-    dims = " ".join(map(str, count))
-    full = " ".join(map(str, shape))
-    sel = " ".join(map(str, start + stride + count))
-    return (f'<DataItem ItemType="HyperSlab" Dimensions="{dims}" Type="HyperSlab">'
-            f'<DataItem Dimensions="3 {rank}" Format="XML">{sel}</DataItem>'
-            f'<DataItem Dimensions="{full}" NumberType="{number_type}" Precision="{precision}" '
-            f'Format="HDF">{escape(fname)}:{dataset}</DataItem></DataItem>')
-
-
 def _item(shape, dataset, number_type, precision, fname=POLYGONS_NAME):
+    """A plain HDF DataItem (the whole dataset)."""
     dims = " ".join(map(str, shape))
     return (f'<DataItem Dimensions="{dims}" NumberType="{number_type}" Precision="{precision}" '
             f'Format="HDF">{escape(fname)}:{dataset}</DataItem>')
+
+
+def _frame_name(k):
+    return f"{k:06d}"
+
+
+def _write_polygons(out, run, tri, disk, chunk):
+    """Fill the open polygons file ``out`` (layout in the module docstring)."""
+    b = run.bodies
+    T = run.n_frames
+    out.attrs["source"] = "trajectory.h5"
+    out.create_dataset("time", data=run.frame_time).attrs["unit"] = "s"
+    if run.frame_step is not None:
+        out.create_dataset("step", data=run.frame_step)
+    groups = []
+    for name, sel, conn in (("triangles", tri, np.arange(3 * tri.size, dtype=np.int64).reshape(-1, 3)),
+                            ("disks", disk, np.arange(disk.size, dtype=np.int64).reshape(-1, 1))):
+        if not sel.size:
+            continue
+        g = out.create_group(name)
+        g.create_dataset("connectivity", data=conn)
+        g.create_dataset("species", data=b.species[sel].astype(np.int32))
+        g.create_dataset("grain", data=b.grain[sel].astype(np.int32))
+        g.create_dataset("body", data=sel.astype(np.int32))
+        if name == "disks":
+            g.create_dataset("radius", data=b.radius[sel].astype(np.float32)).attrs["unit"] = "cm"
+        groups.append((name, sel, g.create_group("frames")))
+    for t0 in range(0, T, chunk):
+        t1 = min(T, t0 + chunk)
+        fr = run.read_frames(t0, t1, names=("position", "angle", "velocity"))
+        speed = np.hypot(fr["velocity"][..., 0], fr["velocity"][..., 1]).astype(np.float32)
+        for name, sel, frames in groups:
+            if name == "triangles":
+                xy = world_vertices(fr["position"][:, sel], fr["angle"][:, sel], b.vertices[sel])
+                xy = xy.reshape(t1 - t0, 3 * sel.size, 2)
+            else:
+                xy = fr["position"][:, sel]
+            xyz = np.zeros((*xy.shape[:2], 3), dtype=np.float32)
+            xyz[..., :2] = xy
+            for k in range(t0, t1):
+                fg = frames.create_group(_frame_name(k))
+                fg.create_dataset("points", data=xyz[k - t0]).attrs["unit"] = "cm"
+                fg.create_dataset("speed", data=speed[k - t0, sel]).attrs["unit"] = "cm s-1"
+
+
+def _collection_xml(name, n, times, disks):
+    """The temporal collection of one body kind: one uniform grid per frame."""
+    n_points = n if disks else 3 * n
+    center = "Node" if disks else "Cell"
+    parts = [f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">']
+    for k, t in enumerate(times):
+        frame = f"/{name}/frames/{_frame_name(k)}"
+        parts.append(f'<Grid Name="{name}_{k}" GridType="Uniform">')
+        parts.append(f'<Time Value="{t:.17g}"/>')
+        if disks:
+            parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
+                         + _item((n, 1), f"/{name}/connectivity", "Int", 8) + "</Topology>")
+        else:
+            parts.append(f'<Topology TopologyType="Triangle" NumberOfElements="{n}">'
+                         + _item((n, 3), f"/{name}/connectivity", "Int", 8) + "</Topology>")
+        parts.append('<Geometry GeometryType="XYZ">' + _item((n_points, 3), f"{frame}/points", "Float", 4)
+                     + "</Geometry>")
+        parts.append('<Attribute Name="position" AttributeType="Vector" Center="Node">'
+                     + _item((n_points, 3), f"{frame}/points", "Float", 4) + "</Attribute>")
+        parts.append(f'<Attribute Name="speed" AttributeType="Scalar" Center="{center}">'
+                     + _item((n,), f"{frame}/speed", "Float", 4) + "</Attribute>")
+        for attr in ("species", "grain", "body"):
+            parts.append(f'<Attribute Name="{attr}" AttributeType="Scalar" Center="{center}">'
+                         + _item((n,), f"/{name}/{attr}", "Int", 4) + "</Attribute>")
+        if disks:
+            parts.append('<Attribute Name="radius" AttributeType="Scalar" Center="Node">'
+                         + _item((n,), f"/{name}/radius", "Float", 4) + "</Attribute>")
+        parts.append("</Grid>")
+    parts.append("</Grid>")
+    return parts
 
 
 def write_xdmf(run_dir, chunk: int = 128) -> Path:
     """Write ``RUN/trajectory-polygons.h5`` and ``RUN/trajectory.xdmf``; returns the .xdmf path.
 
     Raises InputError if the run directory or its trajectory is not readable (same checks as
-    :func:`drumsim.io.reader.open_run`).
+    :func:`drumsim.io.reader.open_run`) or a file cannot be written.
     """
     from drumsim.io.reader import RunData  # the one reader of the run-directory contract
 
@@ -91,98 +155,22 @@ def write_xdmf(run_dir, chunk: int = 128) -> Path:
     poly_path = run_dir / POLYGONS_NAME
     xdmf_path = run_dir / XDMF_NAME
     with RunData(run_dir) as run:
-        b = run.bodies
-        tri = np.flatnonzero(b.is_triangle)
-        disk = np.flatnonzero(b.is_disk)
-        T, Nt, Nd = run.n_frames, tri.size, disk.size
-        tmp = _tmp(poly_path)
+        tri = np.flatnonzero(run.bodies.is_triangle)
+        disk = np.flatnonzero(run.bodies.is_disk)
         try:
-            with h5py.File(tmp, "w") as out:
-                out.attrs["source"] = "trajectory.h5"
-                out.create_dataset("time", data=run.frame_time)
-                if run.frame_step is not None:
-                    out.create_dataset("step", data=run.frame_step)
-                if Nt:
-                    g = out.create_group("triangles")
-                    vt = g.create_dataset("vertices", shape=(T, 3 * Nt, 3), dtype="f4",
-                                          chunks=(1, 3 * Nt, 3) if T else None)
-                    sp = g.create_dataset("speed", shape=(T, Nt), dtype="f4")
-                    g.create_dataset("connectivity", data=np.arange(3 * Nt, dtype=np.int64).reshape(Nt, 3))
-                    g.create_dataset("species", data=b.species[tri].astype(np.int32))
-                    g.create_dataset("grain", data=b.grain[tri].astype(np.int32))
-                    g.create_dataset("body", data=tri.astype(np.int32))
-                    vt.attrs["unit"] = "cm"
-                    sp.attrs["unit"] = "cm/s"
-                if Nd:
-                    g = out.create_group("disks")
-                    dp = g.create_dataset("position", shape=(T, Nd, 3), dtype="f4")
-                    ds = g.create_dataset("speed", shape=(T, Nd), dtype="f4")
-                    g.create_dataset("radius", data=b.radius[disk].astype(np.float32))
-                    g.create_dataset("species", data=b.species[disk].astype(np.int32))
-                    g.create_dataset("grain", data=b.grain[disk].astype(np.int32))
-                    g.create_dataset("body", data=disk.astype(np.int32))
-                for t0 in range(0, T, chunk):
-                    t1 = min(T, t0 + chunk)
-                    fr = run.read_frames(t0, t1, names=("position", "angle", "velocity"))
-                    speed = np.hypot(fr["velocity"][..., 0], fr["velocity"][..., 1])
-                    if Nt:
-                        w = world_vertices(fr["position"][:, tri], fr["angle"][:, tri], b.vertices[tri])
-                        xyz = np.zeros((t1 - t0, 3 * Nt, 3), dtype=np.float32)
-                        xyz[..., :2] = w.reshape(t1 - t0, 3 * Nt, 2)
-                        vt[t0:t1] = xyz
-                        sp[t0:t1] = speed[:, tri]
-                    if Nd:
-                        xyz = np.zeros((t1 - t0, Nd, 3), dtype=np.float32)
-                        xyz[..., :2] = fr["position"][:, disk]
-                        dp[t0:t1] = xyz
-                        ds[t0:t1] = speed[:, disk]
-            os.replace(tmp, poly_path)
+            with atomic_h5_file(poly_path) as out:
+                _write_polygons(out, run, tri, disk, chunk)
         except OSError as exc:
             raise InputError(f"{poly_path}: cannot write ({' '.join(str(exc).split())})") from None
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-
-        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>",
-                 '<Grid Name="trajectory" GridType="Collection" CollectionType="Temporal">']
-        for k in range(T):
-            parts.append(f'<Grid Name="frame_{k}" GridType="Collection" CollectionType="Spatial">')
-            parts.append(f'<Time Value="{run.frame_time[k]:.17g}"/>')
-            if Nt:
-                parts.append('<Grid Name="triangles" GridType="Uniform">')
-                parts.append(f'<Topology TopologyType="Triangle" NumberOfElements="{Nt}">'
-                             + _item((Nt, 3), "/triangles/connectivity", "Int", 8) + "</Topology>")
-                parts.append('<Geometry GeometryType="XYZ">'
-                             + _hyperslab(k, (T, 3 * Nt, 3), "/triangles/vertices") + "</Geometry>")
-                parts.append('<Attribute Name="speed" AttributeType="Scalar" Center="Cell">'
-                             + _hyperslab(k, (T, Nt), "/triangles/speed") + "</Attribute>")
-                for name in ("species", "grain"):
-                    parts.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Cell">'
-                                 + _item((Nt,), f"/triangles/{name}", "Int", 4) + "</Attribute>")
-                parts.append("</Grid>")
-            if Nd:
-                parts.append('<Grid Name="disks" GridType="Uniform">')
-                parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{Nd}" '
-                             f'NodesPerElement="1"/>')
-                parts.append('<Geometry GeometryType="XYZ">'
-                             + _hyperslab(k, (T, Nd, 3), "/disks/position") + "</Geometry>")
-                parts.append('<Attribute Name="speed" AttributeType="Scalar" Center="Node">'
-                             + _hyperslab(k, (T, Nd), "/disks/speed") + "</Attribute>")
-                parts.append('<Attribute Name="radius" AttributeType="Scalar" Center="Node">'
-                             + _item((Nd,), "/disks/radius", "Float", 4) + "</Attribute>")
-                for name in ("species", "grain"):
-                    parts.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
-                                 + _item((Nd,), f"/disks/{name}", "Int", 4) + "</Attribute>")
-                parts.append("</Grid>")
-            parts.append("</Grid>")
-        parts += ["</Grid>", "</Domain>", "</Xdmf>", ""]
-    tmp = _tmp(xdmf_path)
+        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>"]
+        # meshio's TimeSeriesReader reads the last collection: the triangles, when there are any
+        if disk.size:
+            parts += _collection_xml("disks", disk.size, run.frame_time, disks=True)
+        if tri.size:
+            parts += _collection_xml("triangles", tri.size, run.frame_time, disks=False)
+        parts += ["</Domain>", "</Xdmf>", ""]
     try:
-        tmp.write_text("\n".join(parts))
-        os.replace(tmp, xdmf_path)
+        atomic_write_text(xdmf_path, "\n".join(parts))
     except OSError as exc:
         raise InputError(f"{xdmf_path}: cannot write ({' '.join(str(exc).split())})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return xdmf_path
