@@ -111,6 +111,8 @@ SCHEMA: dict[str, Any] = {
         "frame_interval": Key(0.01, "float", positive=True, doc="s of simulated time"),
         "sample_interval": Key(0.001, "float", positive=True, doc="s of simulated time"),
         "checkpoint_interval": Key(1.0, "float", positive=True, doc="s of simulated time"),
+        "contacts": Key(False, "bool", doc="per frame, every contact's bodies, force (dyn) and point (cm) "
+                                           "in trajectory.h5 /contacts (docs/RUNDIR.md); squares only"),
     },
     "run": {
         # 1 by default: on the 2-core machine this project is measured on, the parallel path is
@@ -162,6 +164,9 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
             raise InputError(f"config key '{dotted}' = {value}: expected a finite number")
         if value > MAX_DT:
             raise InputError(f"config key '{dotted}' = {value:g}: must be <= {MAX_DT:g} s (or \"auto\")")
+    elif key.kind == "bool":
+        if not isinstance(value, bool):
+            raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected true or false")
     elif key.kind == "str":
         if not isinstance(value, str):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a string")
@@ -300,6 +305,9 @@ def _cross_checks(c: dict[str, Any]):
     if c["drum.wall_size"] > 0.25 * c["drum.diameter"]:
         raise InputError(f"config key 'drum.wall_size' = {c['drum.wall_size']:g}: must be <= drum.diameter/4 "
                          f"= {0.25 * c['drum.diameter']:g}")
+    if c["output.contacts"] and c["grains.shape"] != "squares":  # drumsim.io.contacts.SHAPES_WITH_CONTACTS
+        raise InputError(f"config key 'output.contacts' = true: per-contact output exists for grains.shape = "
+                         f"'squares', not {c['grains.shape']!r}; set output.contacts = false")
     lo, hi, d = c["schedule.omega_min"], c["schedule.omega_max"], c["schedule.omega_step"]
     if (hi - lo) / d + 1 > MAX_STAGES:
         raise InputError(f"config key 'schedule.omega_step' = {d:g}: (omega_max − omega_min)/omega_step = "

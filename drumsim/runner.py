@@ -115,10 +115,11 @@ class Run:
         meta = {"mass": sc.mass, "inertia": sc.inertia, "grain": sc.grain, "species": sc.species,
                 "vertices": sc.vertices, "radius": sc.radius, "config_text": self.cfg.to_toml(),
                 "drum_center": np.zeros(2), "drum_radius": sc.drum_radius, "dt": self.cfg["time.dt"],
-                "creator_version": __version__}
+                "creator_version": __version__, "links": sc.link_ij}
         obs = {name: (UNITS[name], SHAPES[name]) for name in NAMES}
         self.writer = TrajectoryWriter(self.dir, meta, obs,
-                                       resume_segments=self.n_segments if self.resumed else None)
+                                       resume_segments=self.n_segments if self.resumed else None,
+                                       contacts=self.cfg["output.contacts"])
 
     def _sample(self):
         vals, _ = self.sim.measure()
@@ -128,8 +129,12 @@ class Run:
 
     def _frame(self):
         st = self.sim.state
+        contacts = None
+        if self.cfg["output.contacts"]:   # read-only pass over the state (drumsim.io.contacts)
+            from .io.contacts import frame_contacts
+            contacts = frame_contacts(self.sim)
         self.writer.add_frame(self.sim.step, self.sim.time, st.position, st.angle, st.velocity,
-                              st.angular_velocity)
+                              st.angular_velocity, contacts=contacts)
 
     def checkpoint(self, done=False):
         self._check_health()   # a bad state never replaces the last good checkpoint

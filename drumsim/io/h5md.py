@@ -214,7 +214,7 @@ class TrajectoryWriter:
         """Commit anything still buffered, write a self-contained trajectory.h5 (real datasets,
         chunked along time) atomically, then remove `segments/`. The writer is closed afterwards."""
         self._check_open()
-        if any(buf["step"].n for buf in self._buffers.values()):
+        if any(self._buffers[kind]["step"].n for kind in ("frames", "samples")):
             self._write_segment()
         ensure_space(self.run_dir, self.segments_bytes(), "the consolidated trajectory.h5")
         self._write_trajectory(final=True)

@@ -1,0 +1,108 @@
+"""Per-contact output (``output.contacts = true``; docs/RUNDIR.md, "Contacts"): the force chains.
+
+At every frame the runner asks :func:`frame_contacts` for the contacts of the state it writes; they
+go into the trajectory's ``/contacts`` group (drumsim.io.h5md). Every overlapping pair of triangle
+bodies of different grains (or a grain and a wall triangle) is one contact: the body ids
+``(a, b)``, ``a < b``, the force on ``b`` by ``a`` (dyn per cm of depth; on ``a`` it is the negative;
+paper Eq. 20: |F| = Y·Q along the normal of the crossing chord) and the point where it acts, the
+centroid of the overlap (cm). Summed over the contacts of a body, with the torques
+(point − centroid) × force, they are the contact part of the force kernel's result on that state.
+
+Computed here from the state, with the force kernel's own public functions
+(:func:`drumsim.forces.contacts.contact_force_xy`, :func:`drumsim.geometry.tri_overlap_xy`), by
+an O(N²) pass over the bodies' bounding circles: it reads the state and writes nothing of the
+simulation's, so a run with contacts on is the same run, bit for bit, as one without.
+
+Only the triangle model (``grains.shape = "squares"``) has these contacts: the disk models'
+contacts carry damping and friction (docs/MODELS.md), and ``output.contacts`` is refused for them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from drumsim.errors import InputError
+from drumsim.forces.contacts import contact_force_xy
+from drumsim.geometry import tri_overlap_xy, world_vertices
+
+__all__ = ["frame_contacts", "contacts_of_state", "check_contacts_config", "SHAPES_WITH_CONTACTS"]
+
+SHAPES_WITH_CONTACTS = ("squares",)
+
+
+def check_contacts_config(cfg) -> None:
+    """InputError (exit 2) when ``output.contacts`` is on for a grain model without this output."""
+    if cfg["output.contacts"] and cfg["grains.shape"] not in SHAPES_WITH_CONTACTS:
+        raise InputError(f"config key 'output.contacts' = true: per-contact output exists for "
+                         f"grains.shape = {' | '.join(SHAPES_WITH_CONTACTS)}, not {cfg['grains.shape']!r}; "
+                         f"set output.contacts = false")
+
+
+@njit(cache=True)
+def _contacts(wv, pos, rb, grain, size, Y, bodies, force, point):
+    """Fill bodies [cap, 2], force [cap, 2] (dyn, on b) and point [cap, 2] (cm) with the overlapping
+    pairs, a < b in increasing order; returns their count (> cap: call again with more room)."""
+    n = pos.shape[0]
+    cap = bodies.shape[0]
+    m = 0
+    for a in range(n):
+        for b in range(a + 1, n):
+            if grain[a] == grain[b]:  # the kernel's rule: no self-contact, no wall–wall contact
+                continue
+            dx = pos[b, 0] - pos[a, 0]
+            dy = pos[b, 1] - pos[a, 1]
+            r = rb[a] + rb[b]
+            if dx * dx + dy * dy >= r * r:  # bounding circles apart: no overlap possible
+                continue
+            fbx, fby, _, _, q, _, _ = contact_force_xy(
+                wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
+                wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1],
+                pos[a, 0], pos[a, 1], pos[b, 0], pos[b, 1], Y, min(size[a], size[b]))
+            if q <= 0.0:
+                continue
+            if m < cap:
+                _, cx, cy, _, _, _ = tri_overlap_xy(
+                    wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
+                    wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1])
+                bodies[m, 0] = a
+                bodies[m, 1] = b
+                force[m, 0] = fbx
+                force[m, 1] = fby
+                point[m, 0] = cx
+                point[m, 1] = cy
+            m += 1
+    return m
+
+
+def contacts_of_state(position, angle, vertices, radius, grain, size, Y) -> dict:
+    """The contacts of a state of triangle bodies: position [N, 2] cm, angle [N] rad, vertices
+    [N, 3, 2] cm (body frame), radius [N] cm (bounding), grain [N] (−1 wall), size [N] cm (of the
+    body's grain or wall element), Y g/(cm·s²). Returns {"bodies" [m, 2] int64, "force" [m, 2]
+    dyn, "point" [m, 2] cm}."""
+    pos = np.ascontiguousarray(position, dtype=np.float64)
+    ang = np.ascontiguousarray(angle, dtype=np.float64)
+    verts = np.ascontiguousarray(vertices, dtype=np.float64)
+    wv = np.empty((len(pos), 3, 2))
+    world_vertices(pos, ang, verts, wv)
+    args = (wv, pos, np.ascontiguousarray(radius, dtype=np.float64),
+            np.ascontiguousarray(grain, dtype=np.int64), np.ascontiguousarray(size, dtype=np.float64),
+            float(Y))
+    cap = max(16, 4 * len(pos))
+    while True:
+        bodies = np.empty((cap, 2), dtype=np.int64)
+        force = np.empty((cap, 2))
+        point = np.empty((cap, 2))
+        m = _contacts(*args, bodies, force, point)
+        if m <= cap:
+            return {"bodies": bodies[:m].copy(), "force": force[:m].copy(), "point": point[:m].copy()}
+        cap = m
+
+
+def frame_contacts(sim) -> dict:
+    """The contacts of a :class:`drumsim.Simulation`'s current state (its public ``state``,
+    ``bodies`` and ``cfg``); see :func:`contacts_of_state`."""
+    check_contacts_config(sim.cfg)
+    st, b = sim.state, sim.bodies
+    return contacts_of_state(st.position, st.angle, b.vertices, b.radius, b.grain, b.size,
+                             sim.cfg["contact.Y"])
