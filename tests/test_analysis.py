@@ -500,3 +500,26 @@ def test_movie_gif_and_mp4_without_ffmpeg(tmp_path, monkeypatch):
         analyze_run(tmp_path / "run", figures=False, xdmf=False, movie="mp4", **QUIET)
     with pytest.raises(InputError, match="avi"):
         analyze_run(tmp_path / "run", figures=False, xdmf=False, movie="avi", **QUIET)
+
+
+def test_summary_and_stages_carry_units(tmp_path):
+    import csv
+
+    write_synthetic_run(tmp_path / "run")
+    summary = analyze_run(tmp_path / "run", figures=False, xdmf=False, **QUIET)
+    units = summary["units"]
+    # every key of the summary has its unit, every stage field too
+    assert set(summary) - {"units"} <= set(units)
+    assert set(units["stages"]) == set(summary["stages"][0])
+    assert units["omega_cr_up"] == "s-1" and units["theta_c_deg"] == "degree"
+    assert units["stages"]["v_surf_mean"] == "cm s-1" and units["stages"]["sigma_flow"] == "1"
+    out = tmp_path / "run" / "analysis"
+    with open(out / "stages.csv") as fh:
+        rows = list(csv.reader(fh))
+    with open(out / "stages.units.csv") as fh:
+        sidecar = list(csv.DictReader(fh))
+    assert [r["column"] for r in sidecar] == rows[0]  # one row per column, in order
+    by_column = {r["column"]: r["unit"] for r in sidecar}
+    assert by_column["omega"] == "s-1" and by_column["branch"] == "" and by_column == units["stages"]
+    # no units row in the table: the first data row is numbers
+    assert float(rows[1][rows[0].index("omega")]) == pytest.approx(summary["stages"][0]["omega"])
