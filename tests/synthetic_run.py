@@ -80,8 +80,9 @@ def write_synthetic_run(run_dir, *, radius=2.0, side=0.15, wall_thickness=0.15,
 
     ``keep_last`` < 1 cuts the data of the last stage to that fraction (a stopped run).
     ``virtual``: frames and observables in two segment files behind virtual datasets, as during a
-    run. ``theta_com_convention``: "positive" writes theta_com as drumsim defines it, atan2(−x_com,
-    −y_com) (positive for the pile on the left); "architecture" its negative (an old spelling). ``write_com``: also write the com observable.
+    run. ``theta_com_convention``: "positive" writes theta_com as drumsim defines it,
+    atan2(−x_com, −y_com) (positive for the pile on the left); "architecture" its negative (an old
+    spelling). ``write_com``: also write the com observable.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

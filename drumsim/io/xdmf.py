@@ -34,7 +34,6 @@ from __future__ import annotations
 from pathlib import Path
 from xml.sax.saxutils import escape
 
-import h5py
 import numpy as np
 
 from drumsim.errors import InputError
