@@ -411,19 +411,24 @@ def test_analyze_run_before_the_first_stage_ends(tmp_path):
         assert (tmp_path / "run" / "analysis" / "figures" / name).stat().st_size > 1000
 
 
-@pytest.mark.parametrize("convention", ["architecture", "positive"])
-def test_analyze_running_virtual_run_resolves_theta_sign(tmp_path, convention):
-    # while running: virtual datasets over segments, no com observable, theta_com in either sign
+@pytest.mark.parametrize("convention", ["positive", "architecture"])
+def test_analyze_running_virtual_run_uses_theta_com_as_defined(tmp_path, convention):
+    # while running: virtual datasets over segments, no com observable: theta_com is read as the
+    # project defines it (positive for a bed rising on the left), never re-signed by guessing, so a
+    # file written with the other sign gives the other sign
     truth = write_synthetic_run(tmp_path / "run", virtual=True, write_com=False,
                                 theta_com_convention=convention)
     with h5py.File(tmp_path / "run" / "trajectory.h5", "r") as h:
         assert h["particles/bodies/position/value"].is_virtual
     summary = analyze_run(tmp_path / "run", figures=False, xdmf=False, **QUIET)
     assert summary["run_finalized"] is False
+    assert summary["theta_com_source"] == "theta_com observable"
+    sign = 1.0 if convention == "positive" else -1.0
     assert len(summary["stages"]) == len(truth["stages"])  # the last stage ran its full 2 s
     for got, want in zip(summary["stages"], truth["stages"]):
-        assert got["theta_com_deg"] == pytest.approx(want["theta_deg"], abs=1e-6)
-    assert summary["theta_c_deg"] == pytest.approx(25.0, abs=1e-6)
+        assert got["theta_com_deg"] == pytest.approx(sign * want["theta_deg"], abs=1e-6)
+    if convention == "positive":
+        assert summary["theta_c_deg"] == pytest.approx(25.0, abs=1e-6)
 
 
 def test_missing_or_truncated_segment_is_an_input_error(tmp_path):
@@ -495,3 +500,26 @@ def test_movie_gif_and_mp4_without_ffmpeg(tmp_path, monkeypatch):
         analyze_run(tmp_path / "run", figures=False, xdmf=False, movie="mp4", **QUIET)
     with pytest.raises(InputError, match="avi"):
         analyze_run(tmp_path / "run", figures=False, xdmf=False, movie="avi", **QUIET)
+
+
+def test_summary_and_stages_carry_units(tmp_path):
+    import csv
+
+    write_synthetic_run(tmp_path / "run")
+    summary = analyze_run(tmp_path / "run", figures=False, xdmf=False, **QUIET)
+    units = summary["units"]
+    # every key of the summary has its unit, every stage field too
+    assert set(summary) - {"units"} <= set(units)
+    assert set(units["stages"]) == set(summary["stages"][0])
+    assert units["omega_cr_up"] == "s-1" and units["theta_c_deg"] == "degree"
+    assert units["stages"]["v_surf_mean"] == "cm s-1" and units["stages"]["sigma_flow"] == "1"
+    out = tmp_path / "run" / "analysis"
+    with open(out / "stages.csv") as fh:
+        rows = list(csv.reader(fh))
+    with open(out / "stages.units.csv") as fh:
+        sidecar = list(csv.DictReader(fh))
+    assert [r["column"] for r in sidecar] == rows[0]  # one row per column, in order
+    by_column = {r["column"]: r["unit"] for r in sidecar}
+    assert by_column["omega"] == "s-1" and by_column["branch"] == "" and by_column == units["stages"]
+    # no units row in the table: the first data row is numbers
+    assert float(rows[1][rows[0].index("omega")]) == pytest.approx(summary["stages"][0]["omega"])
