@@ -22,12 +22,13 @@ except ModuleNotFoundError:  # Python < 3.11
 import tomli_w
 
 from .errors import InputError
+from .models import MAX_GRAINS, names as model_names
 
 
 @dataclass(frozen=True)
 class Key:
     default: Any
-    kind: str                 # "int" | "float" | "str" | "bool" | "float_auto" (a number or "auto")
+    kind: str                 # "int" | "float" | "str" | "bool" | "float_auto" | "int_auto" (or "auto")
     lo: float | None = None   # inclusive lower bound
     hi: float | None = None   # inclusive upper bound
     choices: tuple = ()
@@ -40,8 +41,7 @@ DEFAULT_DENSITY = 4.0      # g/cm²
 # time.dt = "auto" takes this fraction of the largest stable δt of the grain at rest (docs/STABILITY.md:
 # grains squashed in a loaded bed lose up to 25 % of it, and a run at 0.82 of it failed after 82 s)
 DT_SAFETY = 0.6
-# bounds of what one run can hold: grains (any model) and Ω stages of a schedule
-MAX_GRAINS = 1_000_000
+# bounds of what one run can hold: Ω stages of a schedule (grains: models.MAX_GRAINS)
 MAX_STAGES = 10_000
 MAX_DT = 1e-2              # s: no granular contact resolves at a coarser step
 
@@ -49,14 +49,18 @@ SCHEMA: dict[str, Any] = {
     "seed": Key(1, "int", lo=0, doc="seed of the generator for sizes and placement"),
     "drum": {
         "diameter": Key(4.0, "float", positive=True, doc="cm"),
-        "wall_elements": Key(56, "int", lo=8, hi=100000, doc="two-triangle wall elements (0 < n)"),
+        "wall_elements": Key("auto", "int_auto", lo=8, hi=100000,
+                             doc="wall elements, or \"auto\": the grain model's default for this drum "
+                                 "(squares: the paper's pitch, 56 in D = 4 cm; disks: touching, 80); "
+                                 "resolved in config.toml"),
         "wall_size": Key(0.15, "float", positive=True, doc="cm, side of a wall element's square"),
         "wall_density": Key(0.0, "float", lo=0.0, doc="g/cm²; 0 = same as grains.density"),
         "wall_per_link": Key(40, "int", lo=1, hi=1000,
                              doc="beams joining a wall element's two triangles (the bed's load bends them)"),
+        "gravity": Key(981.0, "float", positive=True, doc="cm/s², gravitational acceleration (along −y)"),
     },
     "grains": {
-        "shape": Key("squares", "str", choices=("squares", "disks", "compound")),
+        "shape": Key("squares", "str", choices=model_names(), doc="grain model (drumsim/models/)"),
         "fill": Key(0.5, "float", lo=0.0, hi=1.0, doc="fraction of the drum area the settled bed occupies"),
         "n_grains": Key(0, "int", lo=0, hi=MAX_GRAINS, doc="number of grains; 0 = from fill"),
         "size_min": Key(0.1, "float", positive=True, doc="cm"),
@@ -146,6 +150,11 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
     if key.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected an integer")
+    elif key.kind == "int_auto":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected an integer or \"auto\"")
     elif key.kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a number")
@@ -338,11 +347,18 @@ def _one_of_fill_and_count(flat: dict, where: str) -> None:
 
 
 def resolve(cfg: Config) -> Config:
-    """Resolve the values that depend on the model: ``time.dt = "auto"`` becomes a number
-    (stability.auto_dt). The resolved config is what a run records in its config.toml."""
+    """Resolve the values that depend on the grain model: ``drum.wall_elements = "auto"`` becomes
+    the model's count for this drum (``models.get(shape).wall_elements``), then ``time.dt = "auto"``
+    a number (``stability.auto_dt``, on the scenario with that wall). The resolved config is what a
+    run records in its config.toml."""
+    if cfg["drum.wall_elements"] == "auto":
+        from .models import get
+        return cfg.with_overrides({"drum.wall_elements": get(cfg["grains.shape"]).wall_elements(cfg)})
     if cfg["time.dt"] == "auto":
         from .stability import auto_dt
-        return cfg.with_overrides({"time.dt": auto_dt(cfg)})
+        flat = cfg.flat()
+        flat["time.dt"] = 1e-6   # a placeholder: the bisection starts from it and doubles
+        return cfg.with_overrides({"time.dt": auto_dt(Config(flat, cfg.source))})
     return cfg
 
 

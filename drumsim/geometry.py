@@ -1,9 +1,12 @@
-"""Triangle geometry kernels: overlap polygon, area, centroid, crossing chord (Eq. 20, Fig. 2).
+"""Triangle geometry kernels: overlap polygon, area, centroid, crossing chord (Eq. 20, Fig. 2); and
+plain-Python helpers of the drum's geometry (``segment_depth``).
 
 All coordinates in cm. Triangles are given by world vertices ``wv[k] = [[x0, y0], [x1, y1], [x2, y2]]``,
 counter-clockwise. Kernels are allocation-free and the pair kernel is branch-free, so that loops
 over many pairs compile to SIMD code.
 """
+
+import math
 
 import numpy as np
 from numba import njit
@@ -262,3 +265,17 @@ def world_vertices(pos, ang, verts, out):
 def triangle_inertia(mass, verts):
     """Moment of inertia about the centroid, g·cm²: J = m/12 · Σ|v_k|² for vertices v_k about the centroid."""
     return mass / 12.0 * np.sum(verts ** 2, axis=(-1, -2))
+
+
+def segment_depth(area: float, radius: float) -> float:
+    """Depth h (cm) of the circular segment of area ``area`` (cm²) in a circle of ``radius`` (cm)."""
+    full = math.pi * radius * radius
+    if area >= full:
+        return 2.0 * radius
+    lo, hi = 0.0, 2.0 * radius
+    for _ in range(80):
+        h = 0.5 * (lo + hi)
+        d = radius - h
+        a = radius * radius * math.acos(max(-1.0, min(1.0, d / radius))) - d * math.sqrt(max(0.0, 2 * radius * h - h * h))
+        lo, hi = (h, hi) if a < area else (lo, h)
+    return 0.5 * (lo + hi)

@@ -15,42 +15,18 @@ from types import SimpleNamespace
 import numba
 import numpy as np
 
-from . import engine as E
+from . import models
 from .config import Config, load_config
 from .errors import BlowUp, InputError
-from .forces.beams import LINK_OUT_ROWS, LINK_X_ROWS, link_param_blocks
-from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
-from .integrate import corrector_coefficients
 from .observables import measure
-from .scenario import build
 from .schedule import build_schedule, segment_at, total_steps
-from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, GRAVITY, checked_stability_report, self_weight_strain
+from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, checked_stability_report
 
-PAIRS_PER_BODY = 48
 SETTLE_DRAG = 200.0   # 1/s: terminal speed g/c = 5 cm/s while the placed rows settle
 SETTLE_CHECK = 0.01   # s: how often settling asks whether the bed is at rest
 SETTLE_MIN = 0.05     # s: the shortest settling (the placed rows start at rest, in the air)
-MAX_CELLS = 10 ** 8   # cells of the neighbour grid (0.8 GB of int64 at most)
 HEALTH_EVERY = 0.01   # s: how often Simulation.run() checks the state for a blow-up
 SPEED_LIMIT_FACTOR = 10.0   # × the fastest flow the drum can drive: faster is a blow-up
-
-
-class _NeighbourBuffers:
-    """Pair list, CSR index and scratch for one force evaluator."""
-
-    def __init__(self, n, cap, slots):
-        self.pairs = np.zeros((cap, 2), dtype=np.int64)
-        self.body_start = np.zeros(n + 1, dtype=np.int64)
-        self.body_entries = np.zeros(2 * cap, dtype=np.int64)
-        self.nl_ref = np.full((n, 2), np.inf)
-        self.nl_int = np.zeros(4, dtype=np.int64)
-        self.cell_next = np.zeros(n, dtype=np.int64)
-        self.cell_tmp = np.zeros(n, dtype=np.int64)
-        self.pair_out = np.zeros((cap, 7))
-        # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*)
-        self.cand = np.zeros((slots, SOA_CHUNK), dtype=np.int64)
-        self.pX = np.zeros((slots, X_ROWS * SOA_STRIDE))
-        self.pR = np.zeros((slots, OUT_ROWS * SOA_STRIDE))
 
 
 class Simulation:
@@ -59,13 +35,19 @@ class Simulation:
     Bodies (``sim.bodies``): mass [N] g, inertia [N] g·cm², grain [N] (−1 wall), species [N],
     vertices [N, 3, 2] cm, radius [N] cm. State (``sim.state``): position [N, 2] cm, angle [N] rad,
     velocity [N, 2] cm/s, angular_velocity [N] rad/s (copies).
+
+    The grain model (``sim.model``, drumsim/models/) builds the scenario, and its ``Stepper``
+    (``sim.stepper``) holds the kernels' arrays and is all that advances or evaluates the state.
+    White-box access for tests and profiling: an attribute the Simulation does not have is read
+    from its stepper (``sim.prm``, ``sim.nb``, ``sim.link_ij``, …).
     """
 
     def __init__(self, cfg: Config, threads: int | None = None, check_stability: bool = True,
                  parallel: bool | None = None):
         self.cfg = cfg
+        self.model = models.get(cfg["grains.shape"])
         self.rng = np.random.default_rng(cfg["seed"])
-        self.scenario = sc = build(cfg, self.rng)
+        self.scenario = sc = self.model.build(cfg, self.rng)
         self.dt = cfg["time.dt"]
         # settling ends when the bed is at rest: the step it ended at (None: not yet, or fixed)
         self.settle_steps = None
@@ -73,7 +55,7 @@ class Simulation:
         self.stability = checked_stability_report(cfg, sc)
         if check_stability and not self.stability["stable"]:
             raise InputError(self.stability["message"])
-        self.bed_strain = self_weight_strain(cfg, sc)
+        self.bed_strain = self.model.self_weight_strain(cfg, sc)
         self.warnings = []
         if check_stability and self.bed_strain is not None:
             est = self.bed_strain["strain"]
@@ -83,82 +65,18 @@ class Simulation:
             if est > BED_STRAIN_WARN:
                 self.warnings.append(self.bed_strain["message"] + f", more than {BED_STRAIN_WARN:g}: the "
                                      f"grains will be visibly squashed; " + BED_STRAIN_KEYS)
-        n = sc.n_bodies
-        self.n = n
+        self.n = sc.n_bodies
         nthreads = threads if threads else (cfg["run.threads"] or numba.config.NUMBA_NUM_THREADS)
         nthreads = max(1, min(int(nthreads), numba.config.NUMBA_NUM_THREADS))
         self.threads = nthreads
         # one thread: scatter-add kernels; several: per-item rows + gather (equal to round-off)
         self.parallel = (nthreads > 1) if parallel is None else bool(parallel)
 
-        self.mass = np.ascontiguousarray(sc.mass)
-        free = sc.species != E.SPECIES_WALL_DRIVEN
-        self.inv_mass = np.where(free, 1.0 / sc.mass, 0.0)
-        # inertia 0: no spin of its own (the disks of a compound grain turn with the grain)
-        self.inv_inertia = np.divide(1.0, sc.inertia, out=np.zeros(n), where=free & (sc.inertia > 0))
-        self.verts = np.ascontiguousarray(sc.vertices)
-        self.rb = np.ascontiguousarray(sc.radius)
-        self.size = np.ascontiguousarray(sc.size)
-        self.grain = np.ascontiguousarray(sc.grain)
-        self.species = np.ascontiguousarray(sc.species)
-        self.link_ij = np.ascontiguousarray(sc.link_ij)
-        self.link_par = np.ascontiguousarray(sc.link_par)
-        # the links' parameters as static structure-of-arrays blocks, and the blocks' scratch
-        # (one slot per possible thread, like the pair blocks)
-        self.link_blk = link_param_blocks(self.link_par)
-        slots = numba.config.NUMBA_NUM_THREADS
-        self.lX = np.zeros((slots, LINK_X_ROWS * SOA_STRIDE))
-        self.lR = np.zeros((slots, LINK_OUT_ROWS * SOA_STRIDE))
-        self.link_start, self.link_entries = _link_index(self.link_ij, n)
-        self.driven = sc.driven
-        self.drive_ref = sc.drive_ref
-
-        R = sc.drum_radius
-        skin = cfg["run.skin"] * cfg["grains.size_min"]
-        cell = 2.0 * float(self.rb.max()) + skin
-        lo = -R - cell
-        ncell = int(math.ceil(2.0 * (R + cell) / cell)) + 1
-        if ncell * ncell > MAX_CELLS:
-            raise InputError(f"config key 'drum.diameter' = {cfg['drum.diameter']:g} cm: the cell list would "
-                             f"have {ncell * ncell:.3g} cells of {cell:.3g} cm; at most {MAX_CELLS:.0e} "
-                             f"(a drum of at most ~{math.sqrt(MAX_CELLS) * cell:.0f} cm for these grains)")
-        self.prm = E.empty_prm()
-        self.prm[E.P_DT] = self.dt
-        self.prm[E.P_Y] = cfg["contact.Y"]
-        self.prm[E.P_GX] = 0.0
-        self.prm[E.P_GY] = -GRAVITY
-        self.prm[E.P_SKIN] = skin
-        self.prm[E.P_LO] = lo
-        self.prm[E.P_CELL] = cell
-        self.prm[E.P_C0] = cfg["time.gear_c0"]
-        self.prm[E.P_DISK_Y] = cfg["disks.Y"]
-        self.prm[E.P_DISK_GN] = cfg["disks.gamma_n"]
-        self.prm[E.P_DISK_GS] = cfg["disks.gamma_s"]
-        self.prm[E.P_DISK_MU] = cfg["disks.mu"]
-        self.coef = corrector_coefficients(cfg["time.gear_c0"])
-        cap = PAIRS_PER_BODY * n
-        self.nb = _NeighbourBuffers(n, cap, slots)
-        self.nb_api = _NeighbourBuffers(n, cap, slots)
-        for b in (self.nb, self.nb_api):
-            b.nl_int[1] = ncell
-        self.cell_start = np.zeros(ncell * ncell + 1, dtype=np.int64)
-        self.wv = np.zeros((n, 3, 2))
-        self.link_out = np.zeros((len(self.link_ij), 5))
-        self.force_buf = np.zeros((n, 3))
-        self.box = np.zeros((n, 6))
-        self.trig = np.zeros((2, n))
-        # the API's and the observables' own force buffers: evaluating them never touches the run's
-        self._api = (np.zeros((n, 3)), np.zeros((len(self.link_ij), 5)), np.zeros((n, 3, 2)),
-                     np.zeros((n, 6)))
-        self.clock = np.zeros(2)
+        self.stepper = self.model.stepper(cfg, sc, threads=self.threads, parallel=self.parallel)
+        # the state's arrays (the stepper changes them in place, never rebinds them)
+        self.gear = self.stepper.gear
+        self.clock = self.stepper.clock
         self.step = 0
-        self.gear = np.zeros((6, n, 3))
-        self.gear[0] = sc.position
-        # comparison models (grains.shape disks | compound) step with engine_disks' drivers
-        self.disk_arrays = None
-        if cfg["grains.shape"] != "squares":
-            from . import engine_disks
-            self.disk_arrays = engine_disks.DiskArrays(cfg, sc)
         self._start_gear()
 
     # ---------------------------------------------------------------- construction helpers
@@ -197,18 +115,16 @@ class Simulation:
                 f"D = {2 * sc.drum_radius:g} cm, t = {self.time:.4g} of {self.total_steps * self.dt:.4g} s, "
                 f"Ω = {self.omega:g} 1/s, δt = {self.dt:g} s>")
 
+    def __getattr__(self, name):
+        # white-box access to the kernels' arrays (class docstring); only reached for names the
+        # Simulation itself does not have
+        if name == "stepper":
+            raise AttributeError(name)
+        return getattr(self.stepper, name)
+
     def _start_gear(self):
         """r2 from the forces at the current positions and velocities; r3..r5 = 0 (DESIGN §1)."""
-        f, t = self.forces()
-        half = 0.5 * self.dt * self.dt
-        self.gear[2:] = 0.0
-        self.gear[2, :, 0] = half * f[:, 0] * self.inv_mass
-        self.gear[2, :, 1] = half * f[:, 1] * self.inv_mass
-        self.gear[2, :, 2] = half * t * self.inv_inertia
-        seg = segment_at(self.schedule, self.step)
-        for d in range(len(self.driven)):
-            E._drive_body(self.gear, self.driven[d], self.drive_ref[d], self.clock[0], seg.omega, self.dt)
-        self.nb.nl_ref[:] = np.inf   # force a fresh list at the first step
+        self.stepper.start(segment_at(self.schedule, self.step).omega)
 
     # ---------------------------------------------------------------- API
     @property
@@ -255,37 +171,8 @@ class Simulation:
         """Force [N, 2] (dyn) and torque [N] (dyn·cm) on every body at the current state, gravity
         included; driven wall bodies report the force on them too. Uses its own pair list and
         buffers, so it adds no work to, and does not perturb, the run or its observables."""
-        self._evaluate(force_build=True)
-        f = self._api[0].copy()
+        f = self.stepper.evaluate(force_build=True).force.copy()
         return f[:, :2], f[:, 2]
-
-    def _evaluate(self, force_build):
-        """All forces at the current state into the API buffers (self._api, self.nb_api)."""
-        b = self.nb_api
-        if force_build:
-            b.nl_ref[:] = np.inf
-        run_buffers = (self.force_buf, self.link_out, self.wv, self.box)
-        self.force_buf, self.link_out, self.wv, self.box = self._api
-        # the evaluation's row kernels are parallel builds: on a one-thread run they must not wake
-        # Numba's other threads, which would then spin on the second core after every sample
-        caller_threads = numba.get_num_threads()
-        numba.set_num_threads(self.threads)
-        try:
-            if self.disk_arrays is not None:
-                from .engine_disks import forces_sim
-                st = forces_sim(self, b)
-            else:
-                st = E.evaluate_forces(self.gear, self.mass, self.verts, self.rb, self.size, self.grain,
-                                       self.species, self.link_ij, self.link_blk, self.link_start,
-                                       self.link_entries, b.pairs, b.body_start, b.body_entries, b.nl_ref,
-                                       b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv, self.box,
-                                       self.trig, b.cand, b.pX, b.pR, self.lX, self.lR, b.pair_out, self.link_out,
-                                       self.force_buf, self.prm, force_build)
-        finally:
-            self.force_buf, self.link_out, self.wv, self.box = run_buffers
-            numba.set_num_threads(caller_threads)
-        if st != E.STATUS_OK:
-            raise FloatingPointError("pair list overflow: overlaps have blown up")
 
     def _settling(self) -> bool:
         """True while the first segment is a settle segment that ends when the bed is at rest."""
@@ -295,13 +182,7 @@ class Simulation:
 
     def max_grain_speed(self) -> float:
         """Largest speed of a grain's centre of mass (cm/s) at the current state."""
-        g = self.grain
-        sel = g >= 0
-        m = self.mass[sel]
-        gm = np.bincount(g[sel], weights=m)
-        vx = np.bincount(g[sel], weights=m * self.gear[1, sel, 0]) / gm
-        vy = np.bincount(g[sel], weights=m * self.gear[1, sel, 1]) / gm
-        return float(np.sqrt(vx * vx + vy * vy).max()) / self.dt if gm.size else 0.0
+        return self.stepper.max_grain_speed()
 
     def end_settling(self, step: int) -> None:
         """Settling ended at ``step``: the later segments start there (a checkpoint records it)."""
@@ -343,26 +224,9 @@ class Simulation:
 
     def _advance(self, nsteps: int) -> None:
         seg = segment_at(self.schedule, self.step)
-        self.prm[E.P_OMEGA] = seg.omega
-        self.prm[E.P_DRAG] = SETTLE_DRAG if (seg.stage < 0 and seg.omega == 0.0 and self.step < seg.end
-                                             and seg is self.schedule[0]) else 0.0
-        fn = E.advance_parallel if self.parallel else E.advance_serial
-        if self.parallel:
-            numba.set_num_threads(self.threads)
-        b = self.nb
-        if self.disk_arrays is not None:
-            from .engine_disks import advance_sim
-            st = advance_sim(self, nsteps, b)
-        else:
-            st = fn(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts, self.rb,
-                    self.size, self.grain, self.species, self.driven, self.drive_ref, self.link_ij,
-                    self.link_blk, self.link_start, self.link_entries, b.pairs, b.body_start,
-                    b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.wv,
-                    self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR, b.pair_out, self.link_out,
-                    self.force_buf, self.prm, self.clock, self.coef)
-        if st != E.STATUS_OK:
-            raise FloatingPointError(f"pair list overflow ({b.nl_int[3]} pairs for capacity "
-                                     f"{len(b.pairs)}): overlaps have blown up")
+        drag = SETTLE_DRAG if (seg.stage < 0 and seg.omega == 0.0 and self.step < seg.end
+                               and seg is self.schedule[0]) else 0.0
+        self.stepper.advance(nsteps, seg.omega, drag)
         self.step += nsteps
 
     def run(self, steps: int | None = None, until: float | None = None) -> None:
@@ -408,7 +272,8 @@ class Simulation:
     def speed_limit(self) -> float:
         """cm/s: SPEED_LIMIT_FACTOR × (free fall across the drum + the ring's speed at Ω_max)."""
         R = self.scenario.drum_radius
-        return SPEED_LIMIT_FACTOR * (math.sqrt(2.0 * GRAVITY * 2.0 * R) + self.cfg["schedule.omega_max"] * R)
+        return SPEED_LIMIT_FACTOR * (math.sqrt(2.0 * self.cfg["drum.gravity"] * 2.0 * R)
+                                     + self.cfg["schedule.omega_max"] * R)
 
     def measure(self):
         """Observables of the current state: dict name → value (DESIGN §4), and the largest distance
@@ -416,11 +281,10 @@ class Simulation:
         out = np.zeros(12)
         # contacts, beam energies and the ring's torque at this (corrected) state, in the API's
         # buffers: the step loop's buffers hold the last step's predicted state
-        self._evaluate(force_build=False)
-        b = self.nb_api
-        rmax = measure(self.gear, self.mass, self.scenario.inertia, self.grain, self.species,
-                       self.scenario.n_grains, self._api[0], b.pair_out, int(b.nl_int[0]),
-                       self._api[1], self.dt, out)
+        ev = self.stepper.evaluate(force_build=False)
+        sc = self.scenario
+        rmax = measure(self.gear, self.stepper.mass, sc.inertia, sc.grain, sc.species, sc.n_grains,
+                       ev.force, ev.pair_out, ev.n_pairs, ev.link_out, self.dt, out)
         seg = segment_at(self.schedule, max(self.step - 1, 0))
         vals = {
             "omega": seg.omega, "drum_angle": float(self.clock[0]), "stage": seg.stage,
@@ -434,40 +298,18 @@ class Simulation:
     def link_strain(self):
         """The grains' link strain at the current state (:class:`drumsim.analysis.strain.BedStrain`)."""
         from .analysis.strain import BedStrain
-        return BedStrain().compute(self.gear[0, :, :2], self.link_ij, self.link_par[:, 5], self.grain)
+        sc = self.scenario
+        return BedStrain().compute(self.gear[0, :, :2], sc.link_ij, sc.link_par[:, 5], sc.grain)
 
     # ---------------------------------------------------------------- checkpoint support
     def checkpoint_arrays(self) -> dict:
-        return {"gear": self.gear, "clock": self.clock, "nl_ref": self.nb.nl_ref,
-                "nl_int": self.nb.nl_int}
+        return self.stepper.checkpoint_arrays()
 
     def validate_checkpoint(self, arrays: dict, attrs: dict, where: str = "checkpoint") -> None:
         """Check a checkpoint's arrays and attributes against this simulation before any kernel
         sees them (a file from disk is untrusted input): raises InputError naming the field, its
         value and what is allowed."""
-        n = self.n
-        expect = {"gear": ((6, n, 3), np.float64), "clock": ((2,), np.float64),
-                  "nl_ref": ((n, 2), np.float64), "nl_int": ((4,), np.int64)}
-        for name, (shape, dtype) in expect.items():
-            if name not in arrays:
-                raise InputError(f"{where}: array '{name}' is missing")
-            a = arrays[name]
-            if a.shape != shape or a.dtype != dtype:
-                raise InputError(f"{where}: array '{name}' has shape {a.shape} and dtype {a.dtype}; "
-                                 f"this run needs {shape} {np.dtype(dtype)}")
-        for name in ("gear", "clock"):
-            if not np.all(np.isfinite(arrays[name])):
-                raise InputError(f"{where}: array '{name}' holds NaN or infinity")
-        ref = arrays["nl_ref"]
-        if not (np.all(np.isfinite(ref)) or np.all(np.isposinf(ref))):
-            raise InputError(f"{where}: array 'nl_ref' must be all finite (cm) or all +inf (no list yet)")
-        count, ncell, builds, over = (int(v) for v in arrays["nl_int"])
-        if ncell != int(self.nb.nl_int[1]):
-            raise InputError(f"{where}: nl_int[1] (cells per side) = {ncell}; this run has {int(self.nb.nl_int[1])}")
-        if not 0 <= count <= len(self.nb.pairs):
-            raise InputError(f"{where}: nl_int[0] (listed pairs) = {count}; allowed 0 … {len(self.nb.pairs)}")
-        if builds < 0 or over < 0:
-            raise InputError(f"{where}: nl_int[2:4] = {builds}, {over}; must be >= 0")
+        self.stepper.validate_checkpoint_arrays(arrays, where)
         ints = {"step": (0, None), "n_segments": (0, 10 ** 9), "threads": (1, 1024), "seed": (0, None),
                 "settle_steps": (-1, self.schedule[0].end if self.schedule[0].stage < 0 else 0)}
         for name, (lo, hi) in ints.items():
@@ -492,38 +334,7 @@ class Simulation:
         """Restore the state written by ``checkpoint_arrays`` at ``step`` (and the step settling
         ended at, if it has): the pair list is rebuilt from the stored build positions, hence
         identical to the one the stopped run had."""
-        if arrays["gear"].shape != self.gear.shape:
-            raise InputError("checkpoint does not match the configuration (body count differs)")
-        self.gear[:] = arrays["gear"]
-        self.clock[:] = arrays["clock"]
+        self.stepper.restore(arrays)
         self.step = int(step)
         if settle_steps is not None and settle_steps >= 0:
             self.end_settling(settle_steps)
-        b = self.nb
-        b.nl_ref[:] = arrays["nl_ref"]
-        b.nl_int[:] = arrays["nl_int"]
-        if np.all(np.isfinite(b.nl_ref)):
-            from .neighbors import build_body_index, build_pairs
-            count = build_pairs(b.nl_ref, self.rb, self.grain, self.prm[E.P_SKIN], self.prm[E.P_LO],
-                                self.prm[E.P_CELL], b.nl_int[1], self.cell_start, b.cell_next,
-                                b.cell_tmp, b.pairs)
-            if count != b.nl_int[0]:
-                raise InputError("checkpoint pair list does not rebuild identically")
-            build_body_index(b.pairs, count, self.n, b.body_start, b.body_entries)
-
-
-def _link_index(link_ij, n):
-    """CSR from bodies to links: 2·l for "body is A of link l", 2·l + 1 for B."""
-    start = np.zeros(n + 1, dtype=np.int64)
-    for a, b in link_ij:
-        start[a + 1] += 1
-        start[b + 1] += 1
-    start = np.cumsum(start)
-    fill = start[:-1].copy()
-    entries = np.zeros(2 * len(link_ij), dtype=np.int64)
-    for l, (a, b) in enumerate(link_ij):
-        entries[fill[a]] = 2 * l
-        fill[a] += 1
-        entries[fill[b]] = 2 * l + 1
-        fill[b] += 1
-    return start.astype(np.int64), entries

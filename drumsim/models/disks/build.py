@@ -15,7 +15,7 @@ whose outer edges touch the drum circle (centres on the ring of radius R − d_w
 ring exactly like the outer triangles of the squares' wall. Neighbouring wall disks may overlap (wall
 bodies have no contact with each other); a gap wider than half the smallest grain disk is refused.
 
-``disk_stability`` is the disk part of ``stability.stability_report``.
+The disk models' parts of the stability check are in stability.py.
 """
 
 from __future__ import annotations
@@ -24,15 +24,12 @@ import math
 
 import numpy as np
 
-from .engine import LINK_SPRING, SPECIES_GRAIN_DISK, SPECIES_WALL_DRIVEN
-from .errors import InputError
-from .forces.disks import compound_layout, compound_stiffness_eigenvalues, hertz_omega
-from .scenario import Scenario, n_grains_for_fill, shelf_positions
+from ...engine import LINK_SPRING, SPECIES_GRAIN_DISK, SPECIES_WALL_DRIVEN
+from ...errors import InputError
+from ...forces.disks import compound_layout
+from ..base import Scenario, n_grains_for_fill, shelf_positions
 
-G = 981.0                     # cm/s²
 COMPOUND_BODIES = 5           # disks per compound grain
-N_CONTACTS_MAX = 6            # contacts per disk assumed by the damping-rate checks (MODELS §5)
-STABILITY_MARGIN = 0.92       # fraction of the exact Gear bound used (MODELS §5: 0.3/0.327, 0.15/0.164)
 
 # Solid area of a grain over P², for the fill → N rule: disks π/4; compound grains π·ΣR²/P² = 0.8191.
 # A settled bed of compound grains holds about the same solid fraction as one of disks (their
@@ -64,8 +61,19 @@ def disk_wall_geometry(cfg):
     return nw, dw, r_ring, R
 
 
+def wall_elements(cfg) -> int:
+    """``drum.wall_elements = "auto"`` for the disk models: as many wall disks as fit on the ring
+    without overlapping, i.e. touching (80 of 0.15 cm in D = 4 cm): no gap for a grain disk."""
+    R = cfg["drum.diameter"] / 2.0
+    dw = cfg["drum.wall_size"]
+    r_ring = R - 0.5 * dw
+    if dw >= 0.5 * R:
+        return 8   # disk_wall_geometry names drum.wall_size
+    return max(8, int(math.pi / math.asin(dw / (2.0 * r_ring))))
+
+
 def n_disk_grains(cfg, r_bed: float) -> int:
-    """The squares' fill → N rule (``scenario.n_grains_for_fill``) with the grain area of the model:
+    """The squares' fill → N rule (``models.base.n_grains_for_fill``) with the grain area of the model:
     N ∝ r_bed²/area, so the rule is applied to the radius scaled by 1/√(area factor)."""
     return n_grains_for_fill(cfg, r_bed / math.sqrt(AREA_FACTOR[cfg["grains.shape"]]))
 
@@ -149,96 +157,3 @@ def build_disks(cfg, rng: np.random.Generator) -> Scenario:
                     link_par=np.array(pars, dtype=float).reshape(-1, 9), driven=driven,
                     drive_ref=pos[driven].copy(), n_grains=n, drum_radius=cfg["drum.diameter"] / 2.0,
                     grain_sizes=sizes)
-
-
-# ------------------------------------------------------------------------------------------------
-# stability (docs/MODELS.md §5)
-# ------------------------------------------------------------------------------------------------
-
-
-def _gear_matrix(c0):
-    coef = np.array([c0, 251.0 / 360.0, 1.0, 11.0 / 18.0, 1.0 / 6.0, 1.0 / 60.0])
-    pascal = np.array([[math.comb(j, i) if j >= i else 0 for j in range(6)] for i in range(6)], float)
-    return coef, pascal
-
-
-def gear_radius_1dof(w2, gam, dt, c0):
-    """Spectral radius of one Gear step for ẍ = −w2·x − gam·ẋ (w2 in 1/s², gam in 1/s, dt in s).
-
-    With w2 = 0 (a pure viscous mode) the position does not feed back, so its trivial eigenvalue 1
-    (a Jordan block, numerically 1 + ε) is left out."""
-    coef, pascal = _gear_matrix(c0)
-    d = np.zeros(6)
-    d[0] = -0.5 * dt * dt * w2
-    d[1] = -0.5 * dt * gam
-    d[2] = -1.0
-    A = (np.eye(6) + np.outer(coef, d)) @ pascal
-    if w2 == 0.0:
-        A = A[1:, 1:]
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
-
-
-def gear_dt_max_1dof(w2, gam, c0):
-    """Largest δt (s) for which the Gear map of ẍ = −w2·x − gam·ẋ is stable (bisection)."""
-    rate = math.sqrt(w2) + gam
-    if rate <= 0.0:
-        return math.inf
-    lo, hi = 0.0, 0.05 / rate
-    while gear_radius_1dof(w2, gam, hi, c0) <= 1.0 + 1e-9:
-        lo, hi = hi, 2.0 * hi
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        if gear_radius_1dof(w2, gam, mid, c0) <= 1.0 + 1e-9:
-            lo = mid
-        else:
-            hi = mid
-    return lo
-
-
-def impact_speed(cfg) -> float:
-    """Largest normal impact speed assumed (cm/s): a fall across the drum, √(2gD), +10 %, plus the
-    wall speed Ω_max·R. About 100 cm/s for D = 4 cm (MODELS §5)."""
-    D = cfg["drum.diameter"]
-    return 1.1 * math.sqrt(2.0 * G * D) + cfg["schedule.omega_max"] * 0.5 * D
-
-
-def disk_stability(cfg, sc) -> dict:
-    """Stability of ``time.dt`` for the disk models: name → (ω in 1/s, largest stable δt in s).
-
-    Each part is a linear mode whose Gear map is checked exactly (``gear_dt_max_1dof``, times
-    STABILITY_MARGIN); pure damping modes have no frequency and report ω = 0:
-
-    * Hertz contact of the two lightest grain disks (and of one on a wall disk) at the largest
-      overlap of an impact at ``impact_speed``: ω_c = ``hertz_omega``, damped at rate γ_N;
-    * normal damping of a disk held by N_CONTACTS_MAX contacts: Γ_N = (N/2)·γ_N;
-    * shear damping: a free disk's spin mode Γ_S = 2N·γ_S (m a²/J = 2); a compound grain's
-      locked spin Γ_S = N·γ_S·(1 + m a²/I) with a its corner disk's outer reach;
-    * compound springs: ω_s² the top eigenvalue of the smallest grain's stiffness matrix, damped at
-      Γ_c = ω_s²·c/k (the damping matrix is c/k times the stiffness matrix).
-    """
-    c0 = cfg["time.gear_c0"]
-    Y, gn, gs = cfg["disks.Y"], cfg["disks.gamma_n"], cfg["disks.gamma_s"]
-    v = impact_speed(cfg)
-    grain_disks = sc.grain >= 0
-    m_min = float(sc.mass[grain_disks].min())
-    out = {}
-
-    def part(name, w2, gam):
-        out[name] = (math.sqrt(w2), STABILITY_MARGIN * gear_dt_max_1dof(w2, gam, c0))
-
-    if Y > 0.0:
-        part("disk contact (disks.Y)", hertz_omega(0.5 * m_min, v, Y) ** 2, gn)
-        part("wall contact (disks.Y)", hertz_omega(m_min, v, Y) ** 2, gn)
-    part("normal damping (disks.gamma_n)", 0.0, 0.5 * N_CONTACTS_MAX * gn)
-    if cfg["grains.shape"] == "compound":
-        g = int(np.argmin(sc.grain_sizes))
-        lay = compound_layout(float(sc.grain_sizes[g]), cfg["grains.density"])
-        reach = math.hypot(*lay.offsets[1]) + lay.radius[1]
-        I = float(np.sum(lay.mass * np.sum(lay.offsets ** 2, axis=1)))
-        part("shear damping (disks.gamma_s)", 0.0, N_CONTACTS_MAX * gs * (1.0 + lay.mass[1] * reach ** 2 / I))
-        k, c = cfg["disks.spring_k"], cfg["disks.spring_c"]
-        w2 = float(compound_stiffness_eigenvalues(lay, k)[-1])
-        part("compound springs (disks.spring_k, spring_c)", w2, w2 * c / k)
-    else:
-        part("shear damping (disks.gamma_s)", 0.0, 2.0 * N_CONTACTS_MAX * gs)
-    return out

@@ -13,40 +13,14 @@ lies at radius R − h and the inner apexes at R − 2h.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .engine import (LINK_BEAM_CONSISTENT, LINK_BEAM_PAPER, SPECIES_GRAIN_TRIANGLE,
-                     SPECIES_WALL_DRIVEN, SPECIES_WALL_FREE)
-from .config import MAX_GRAINS
-from .errors import InputError
-from .geometry import triangle_inertia
-
-
-@dataclass
-class Scenario:
-    """Static description of the system. Arrays are contiguous float64/int64."""
-
-    mass: np.ndarray          # [N] g
-    inertia: np.ndarray       # [N] g·cm²
-    grain: np.ndarray         # [N] int64, −1 for wall bodies
-    species: np.ndarray       # [N] int64
-    vertices: np.ndarray      # [N, 3, 2] cm, body frame about the centroid
-    radius: np.ndarray        # [N] cm: disk radius, or bounding radius of a triangle
-    size: np.ndarray          # [N] cm: size of the grain (or wall element) the body belongs to
-    position: np.ndarray      # [N, 3] initial (x, y, φ), cm and rad
-    link_ij: np.ndarray       # [L, 2] int64
-    link_par: np.ndarray      # [L, 9]
-    driven: np.ndarray        # [D] int64
-    drive_ref: np.ndarray     # [D, 3] (x, y, φ) of driven bodies at ring phase 0
-    n_grains: int
-    drum_radius: float
-    grain_sizes: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    @property
-    def n_bodies(self) -> int:
-        return len(self.mass)
+from ...engine import (LINK_BEAM_CONSISTENT, LINK_BEAM_PAPER, SPECIES_GRAIN_TRIANGLE,
+                       SPECIES_WALL_DRIVEN, SPECIES_WALL_FREE)
+from ...errors import InputError
+from ...geometry import triangle_inertia
+from ..base import Scenario, n_grains_for_fill, shelf_positions
 
 
 def _ccw(v: np.ndarray) -> np.ndarray:
@@ -73,67 +47,13 @@ def square_triangles(P: float):
     return verts, cents
 
 
-def n_grains_for_fill(cfg, r_bed: float) -> int:
-    """Grains whose settled bed covers ``fill`` of the drum area: fill·πR²·packing / E[P²]."""
-    a, b = cfg["grains.size_min"], cfg["grains.size_max"]
-    mean_area = (b ** 3 - a ** 3) / (3.0 * (b - a)) if b > a else a * a
-    n = int(round(cfg["grains.fill"] * math.pi * r_bed ** 2 * cfg["grains.packing"] / mean_area))
-    if n > MAX_GRAINS:
-        raise InputError(f"config key 'grains.fill' = {cfg['grains.fill']:g} in drum.diameter = "
-                         f"{cfg['drum.diameter']:g} cm gives {n:.3g} grains; at most {MAX_GRAINS:,}")
-    return n
-
-
 def bed_radius(cfg) -> float:
     """Radius of the space the bed fills: the drum radius less the wall's mean thickness (1.5·h)."""
     h = cfg["drum.wall_size"] / math.sqrt(2.0)
     return cfg["drum.diameter"] / 2.0 - 1.5 * h
 
 
-def shelf_positions(sizes, r_clear, rng, gap, tilt, key="grains.fill"):
-    """Grain centres [n, 2] and angles [n] in rows from the bottom of a circle of radius r_clear.
-
-    Rows are size_max + gap high; grains go left to right in the given order, each kept inside the
-    chord of its row with room for its tilt. Raises InputError when they do not fit.
-    """
-    n = len(sizes)
-    pos = np.zeros((n, 2))
-    ang = rng.uniform(-tilt, tilt, n)
-    row_h = sizes.max() * (1.0 + tilt) + gap
-    k = 0
-    y0 = -r_clear + gap
-    while k < n:
-        if y0 + row_h > r_clear:
-            raise InputError(f"config key '{key}': {n} grains cannot be placed in the drum "
-                             f"(placed {k}); lower {key}")
-        yext = max(abs(y0), abs(y0 + row_h))
-        if yext >= r_clear:
-            y0 += row_h
-            continue
-        xmax = math.sqrt(r_clear ** 2 - yext ** 2)
-        x = -xmax + gap
-        placed_in_row = 0
-        while k < n:
-            p = sizes[k] * (1.0 + tilt)
-            if x + p + gap > xmax:
-                break
-            pos[k] = (x + p / 2.0, y0 + row_h / 2.0)
-            x += p + gap
-            k += 1
-            placed_in_row += 1
-        y0 += row_h
-    return pos, ang
-
-
-def build(cfg, rng: np.random.Generator) -> Scenario:
-    shape = cfg["grains.shape"]
-    if shape == "squares":
-        return _build_squares(cfg, rng)
-    from .scenario_disks import build_disks  # comparison models
-    return build_disks(cfg, rng)
-
-
-def _beam_par(cfg, per_link=None):
+def beam_parameters(cfg, per_link=None):
     """(link kind, E·n, I, γ·n) for a link of n identical beams (n = beams.per_link by default)."""
     kind = LINK_BEAM_PAPER if cfg["beams.form"] == "paper" else LINK_BEAM_CONSISTENT
     k = cfg["beams.per_link"] if per_link is None else per_link
@@ -160,13 +80,34 @@ def wall_geometry(cfg):
     return nw, Pw, h, R
 
 
+# The paper's wall: 56 elements of P_w = 0.15 cm in a drum of D = 4 cm, one element per
+# π·4/56 = 0.224 cm of circumference, i.e. per WALL_PITCH·P_w (elements almost touching corner to
+# corner). The same pitch in any drum keeps the wall's roughness: 112 in D = 8 cm, 158 in 11.3 cm.
+WALL_PITCH = math.pi * 4.0 / 56.0 / 0.15
+
+
+def wall_elements(cfg) -> int:
+    """``drum.wall_elements = "auto"`` for squares: elements at the paper's pitch (WALL_PITCH), no
+    more than fit without overlapping, and no fewer than keep the smallest grains out."""
+    R = cfg["drum.diameter"] / 2.0
+    Pw = cfg["drum.wall_size"]
+    h = Pw / math.sqrt(2.0)
+    if 2.0 * h >= R:
+        return 8   # wall_geometry names drum.wall_size
+    n_pitch = int(round(2.0 * math.pi * R / (WALL_PITCH * Pw)))
+    n_fit = int(math.pi / math.asin(h / (R - h)))
+    tight = (h + 0.25 * cfg["grains.size_min"]) / (R - h)
+    n_tight = int(math.ceil(math.pi / math.asin(tight))) if tight < 1.0 else n_fit
+    return max(8, min(max(n_pitch, n_tight), n_fit))
+
+
 def _wall_triangles(cfg, first_body: int, density: float):
     """Wall bodies: per element an inner free triangle then an outer driven one, linked."""
     nw, Pw, h, R = wall_geometry(cfg)
     # The paper gives no beam count for the wall. With two beams the heavy bed (docs/STABILITY.md)
     # bent wall links by 0.16 rad and stretched them by 60 %, until a wall triangle went unstable
     # after 70 s; drum.wall_per_link beams keep the wall element near its rest shape.
-    kind, E, I, gam = _beam_par(cfg, cfg["drum.wall_per_link"])
+    kind, E, I, gam = beam_parameters(cfg, cfg["drum.wall_per_link"])
     verts, pos, species, links, pars = [], [], [], [], []
     for j in range(nw):
         beta = 2.0 * math.pi * j / nw
@@ -194,7 +135,8 @@ def _wall_triangles(cfg, first_body: int, density: float):
                 r_clear=R - 2 * h)
 
 
-def _build_squares(cfg, rng) -> Scenario:
+def build(cfg, rng: np.random.Generator) -> Scenario:
+    """Scenario of the squares model (module docstring): grains, then the wall."""
     rho = cfg["grains.density"]
     rho_w = cfg["drum.wall_density"] or rho
     R = cfg["drum.diameter"] / 2.0
@@ -206,7 +148,7 @@ def _build_squares(cfg, rng) -> Scenario:
     gap = 0.05 * cfg["grains.size_min"]
     key = "grains.n_grains" if cfg["grains.n_grains"] else "grains.fill"
     centres, tilts = shelf_positions(sizes, wall["r_clear"] - gap, rng, gap, cfg["grains.tilt"], key)
-    kind, E, I, gam = _beam_par(cfg)
+    kind, E, I, gam = beam_parameters(cfg)
 
     nb = 4 * n + len(wall["mass"])
     verts = np.zeros((nb, 3, 2))
