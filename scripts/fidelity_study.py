@@ -38,7 +38,7 @@ from drumsim.analysis.measures import (fit_theta_quadratic, midline_flux,  # noq
                                        sigma_flow, sigma_flow_windowed)
 from drumsim.analysis.strain import BedStrain                            # noqa: E402
 from drumsim.config import config_from_text                              # noqa: E402
-from drumsim.scenario import build                                       # noqa: E402
+from drumsim.models import get as grain_model                            # noqa: E402
 from drumsim.stability import self_weight_strain                         # noqa: E402
 
 WINDOWS = (0.0, 0.1, 0.5)      # s: σ_flow of f→ averaged over these windows (0 = instantaneous)
@@ -52,7 +52,7 @@ def _mean(a):
 
 def measure_run(run_dir: Path) -> dict:
     cfg = config_from_text((run_dir / "config.toml").read_text(encoding="utf-8"))
-    sc = build(cfg, np.random.default_rng(cfg["seed"]))
+    sc = grain_model(cfg["grains.shape"]).build(cfg, np.random.default_rng(cfg["seed"]))
     run = open_run(run_dir)
     an = RunAnalysis().compute(run)
     out = {"run": str(run_dir), "config": cfg.flat(), "n_grains": int(sc.n_grains), "stages": []}

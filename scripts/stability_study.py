@@ -42,15 +42,16 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
 
 from drumsim import engine as E                                    # noqa: E402
+from drumsim import numerics as N                                  # noqa: E402
 from drumsim import stability as S                                 # noqa: E402
 from drumsim.config import load_config                             # noqa: E402
 from drumsim.integrate import gear_oscillator                      # noqa: E402
-from drumsim.scenario import build, square_triangles               # noqa: E402
+from drumsim.models.squares.build import build, square_triangles   # noqa: E402
+from drumsim.models.squares.stability import link_jacobian         # noqa: E402
 from drumsim.simulation import Simulation                          # noqa: E402
 
 C0S = {"3/16": 3.0 / 16.0, "3/20": 3.0 / 20.0}
 DT = 2e-5
-G = 981.0
 # no settling drag, drum at rest: the first schedule segment is a measured stage at Ω = 0
 FREE = {"schedule.settle_time": 0.0, "schedule.relax_time": 0.0, "schedule.omega_min": 0.0,
         "schedule.omega_max": 0.0, "schedule.stage_time": 100.0, "schedule.branches": "up"}
@@ -71,26 +72,19 @@ def fmt_dev(r):
 
 def gear_matrix(h, c0, g=0.0):
     """One Gear step on x'' = −ω²x − Γx' as a 6×6 map of the scaled stack, h = ω·δt, g = Γ·δt."""
-    coef = np.array([c0, 251 / 360, 1.0, 11 / 18, 1 / 6, 1 / 60])
-    pascal = np.array([[math.comb(j, i) if j >= i else 0 for j in range(6)] for i in range(6)], float)
-    d = np.array([-0.5 * h * h, -0.5 * g, -1.0, 0.0, 0.0, 0.0])
-    return (np.eye(6) + np.outer(coef, d)) @ pascal
+    return N.gear_map_1dof(h * h, g, 1.0, c0)
 
 
 def osc_radius(h, c0):
-    """Spectral radius through the project's own routine (stability.gear_spectral_radius)."""
-    return S.gear_spectral_radius(np.array([[h * h]]), np.zeros((1, 1)), np.ones(1), 1.0, c0)
+    """Spectral radius through the project's own routine (numerics.gear_spectral_radius)."""
+    return N.gear_spectral_radius(np.array([[h * h]]), np.zeros((1, 1)), np.ones(1), 1.0, c0)
 
 
 def gear_limit(c0):
     """Largest ω·δt with spectral radius ≤ 1 on x'' = −ω²x (0 if unstable already at 0.05)."""
     if osc_radius(0.05, c0) > 1.0:
         return 0.0
-    lo, hi = 0.05, 1.0
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if osc_radius(mid, c0) <= 1.0 else (lo, mid)
-    return lo
+    return N.bisect_largest(lambda h: osc_radius(h, c0) <= 1.0, 0.05, 1.0, 50)
 
 
 def osc_roots(h, c0):
@@ -220,7 +214,7 @@ def part_matrices(cfg, sc):
     out = {}
     for name, bodies in parts.items():
         sel = [k for k, (a, b) in enumerate(sc.link_ij) if a in bodies or b in bodies]
-        out[name] = S._link_jacobian(sc.position, sc.mass, sc.inertia, sc.link_ij[sel], sc.link_par[sel], bodies)
+        out[name] = link_jacobian(sc.position, sc.mass, sc.inertia, sc.link_ij[sel], sc.link_par[sel], bodies)
     return out
 
 
@@ -230,11 +224,11 @@ def analyse_density(rho):
     rep = S.stability_report(cfg, sc)
     mats = part_matrices(cfg, sc)
     K, C, M = mats["grain beams"]
-    Kr, Cr, _ = S._deformation_modes(K, C, M)
+    Kr, Cr, _ = N.deformation_modes(K, C, M)
     gam_max = float(np.linalg.eigvalsh(0.5 * (Cr + Cr.T)).max())
     res = {"rho": rho, "rep": rep, "gamma_max": gam_max,
-           "r_beam": [S.gear_spectral_radius(K, C, M, f * DT, cfg["time.gear_c0"]) for f in (1.0, 1.25)],
-           "r_wall": [S.gear_spectral_radius(*mats["wall element"], f * DT, cfg["time.gear_c0"]) for f in (1.0, 1.25)],
+           "r_beam": [N.gear_spectral_radius(K, C, M, f * DT, cfg["time.gear_c0"]) for f in (1.0, 1.25)],
+           "r_wall": [N.gear_spectral_radius(*mats["wall element"], f * DT, cfg["time.gear_c0"]) for f in (1.0, 1.25)],
            "r_contact": [osc_radius(rep["omegas"]["contact"] * f * DT, cfg["time.gear_c0"]) for f in (1.0, 1.25)]}
     return res
 
@@ -414,7 +408,7 @@ def section_free_grain(cases, nsteps):
         cfg = analysis_config(rho, {"time.dt": dt})
         sc = build(cfg, np.random.default_rng(cfg["seed"]))
         K, C, M = part_matrices(cfg, sc)["grain beams"]
-        rb = S.gear_spectral_radius(K, C, M, dt, cfg["time.gear_c0"])
+        rb = N.gear_spectral_radius(K, C, M, dt, cfg["time.gear_c0"])
         dtmax = r["stab"]["dt_max_parts"]["grain beams"]
         pred = "stable" if dt <= dtmax else "unstable"
         grew = r["status"] == "blew up" or r["e_max"] > 1.0
@@ -622,17 +616,17 @@ def settled_bed(rho, settle_steps, relax_steps):
     def lin(gk, q):
         bodies = [int(b) for b in np.nonzero(sim.grain == gk)[0]]
         sel = [k for k, (a, b) in enumerate(sim.link_ij) if a in bodies or b in bodies]
-        return S._link_jacobian(q, sim.mass, sim.scenario.inertia, sim.link_ij[sel], sim.link_par[sel], bodies)
+        return link_jacobian(q, sim.mass, sim.scenario.inertia, sim.link_ij[sel], sim.link_par[sel], bodies)
 
-    omega_bed = np.array([S._omega_max(*lin(k, q_bed)[::2]) for k in range(n)])
+    omega_bed = np.array([N.omega_max(*lin(k, q_bed)[::2]) for k in range(n)])
     squashed = []
     for label, gk in (("most compressed link", int(g[np.argmin(s)])), ("highest ω_max in the bed", int(np.argmax(omega_bed)))):
         K, C, M = lin(gk, q_bed)
         K0, C0, M0 = lin(gk, q_rest)
         squashed.append({"label": label, "grain": gk, "P": float(sizes[gk]), "strain": float(s[g == gk].min()),
-                         "omega": S._omega_max(K, M), "r": S.gear_spectral_radius(K, C, M, sim.dt, c0),
-                         "dt_max": S._largest_stable_dt(K, C, M, c0, sim.dt), "omega_rest": S._omega_max(K0, M0),
-                         "dt_max_rest": S._largest_stable_dt(K0, C0, M0, c0, sim.dt)})
+                         "omega": N.omega_max(K, M), "r": N.gear_spectral_radius(K, C, M, sim.dt, c0),
+                         "dt_max": N.largest_stable_dt(K, C, M, c0, sim.dt), "omega_rest": N.omega_max(K0, M0),
+                         "dt_max_rest": N.largest_stable_dt(K0, C0, M0, c0, sim.dt)})
     return {"rho": rho, "n": n, "steps": sim.step, "wall": wall, "mean_overlap": float(m["mean_overlap"]),
             "max_overlap": float(m["max_overlap"]), "n_contacts": int(m["n_contacts"]),
             "ke": float(m["kinetic_energy"]), "strain_max": float(np.abs(s).max()),
@@ -641,7 +635,7 @@ def settled_bed(rho, settle_steps, relax_steps):
             "v_rms": float(np.sqrt((vcom ** 2).sum(1).mean())), "squashed": squashed,
             "slope": slope, "depth_max": float(depth.max()), "bottom_strain": float(per_grain[bottom]),
             "samples": np.array(samples), "E": sim.cfg["beams.E"], "nb": sim.cfg["beams.per_link"],
-            "Y": sim.cfg["contact.Y"], "phi": sim.cfg["grains.packing"]}
+            "Y": sim.cfg["contact.Y"], "phi": sim.cfg["grains.packing"], "g": sim.cfg["drum.gravity"]}
 
 
 def section_bed(densities, settle_steps, relax_steps):
@@ -679,8 +673,8 @@ def section_bed(densities, settle_steps, relax_steps):
             "d(mean grain strain)/dh measured (1/cm) | estimate −3φρg/(2n_bE) (1/cm) | overlap estimate p/(Y·0.1 cm) |",
             "|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res:
-        k = 3 * r["phi"] * r["rho"] * G / (2 * r["nb"] * r["E"])
-        p = r["phi"] * r["rho"] * G * r["depth_max"]
+        k = 3 * r["phi"] * r["rho"] * r["g"] / (2 * r["nb"] * r["E"])
+        p = r["phi"] * r["rho"] * r["g"] * r["depth_max"]
         out.append(f"| {r['rho']:g} | {r['depth_max']:.2f} | {-k * r['depth_max']:+.3f} | {r['bottom_strain']:+.4f} | "
                    f"{r['slope']:+.4f} | {-k:+.4f} | {p / (r['Y'] * 0.1):.4f} |")
     out += ["", "Stability of squashed grains: beams of a grain linearised about its configuration in the bed "
