@@ -11,6 +11,7 @@ Small hand-made scenarios go through the real ``Simulation`` by replacing ``simu
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -21,7 +22,8 @@ from drumsim import simulation as S
 from drumsim.errors import InputError
 from drumsim.forces.disks import (compound_layout, compound_spin, compound_torque_forces,
                                   disk_pair_force, disk_restitution, spring_force)
-from drumsim.scenario import Scenario
+from drumsim import models
+from drumsim.models.base import Scenario
 
 from conftest import CONFIGS
 
@@ -81,7 +83,8 @@ def disk_bodies(free_pos, free_r, wall_pos=(), wall_r=0.075, compound=None):
 
 
 def custom_sim(monkeypatch, sc, shape="disks", threads=1, parallel=None, gravity=True, **over):
-    monkeypatch.setattr(S, "build", lambda cfg, rng: sc)
+    real_get = models.get
+    monkeypatch.setattr(models, "get", lambda name: dataclasses.replace(real_get(name), build=lambda cfg, rng: sc))
     cfg = DISKS if shape == "disks" else COMPOUND
     sim = S.Simulation.from_config(cfg, overrides={**STILL, **over}, threads=threads, parallel=parallel)
     if not gravity:
@@ -465,8 +468,8 @@ def test_restart_is_bitwise(tmp_path, shape, threads):
 # ------------------------------------------------------------------------------------------ set-up
 def test_scenarios_place_without_overlap_and_follow_the_fill_rule():
     from drumsim.config import load_config
-    from drumsim.scenario import n_grains_for_fill
-    from drumsim.scenario_disks import AREA_FACTOR, build_disks
+    from drumsim.models.base import n_grains_for_fill
+    from drumsim.models.disks.build import AREA_FACTOR, build_disks
     for cfg_path, shape in ((DISKS, "disks"), (COMPOUND, "compound")):
         cfg = load_config(cfg_path)
         sc = build_disks(cfg, np.random.default_rng(cfg["seed"]))
@@ -499,7 +502,7 @@ def test_stability_report_refuses_the_peers_shear_damping():
         "disk contact (disks.Y)", "shear damping (disks.gamma_s)",
         "compound springs (disks.spring_k, spring_c)"}
     # exact Gear bounds of MODELS §5: damped ωδt < 0.69 at Γδt = 0.04, viscous Γδt < 0.164
-    from drumsim.scenario_disks import gear_dt_max_1dof
+    from drumsim.numerics import gear_dt_max_1dof
     assert gear_dt_max_1dof(1.0, 0.04 / 0.694, 3 / 16) == pytest.approx(0.694, rel=0.01)
     assert gear_dt_max_1dof(0.0, 1.0, 3 / 16) == pytest.approx(0.1633, rel=1e-3)
 
