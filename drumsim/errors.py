@@ -1,4 +1,4 @@
-"""Exceptions that the CLI maps to exit codes (DESIGN §5)."""
+"""Exceptions that the CLI maps to exit codes, and the exit codes themselves: their one home (DESIGN §5)."""
 
 
 class InputError(Exception):
@@ -28,3 +28,6 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INPUT = 2
 EXIT_INTERRUPTED = 75
+
+# what each exit code means, for messages and summaries (the sweep's status column)
+EXIT_NAMES = {EXIT_OK: "done", EXIT_FAILED: "run failed", EXIT_INPUT: "bad input", EXIT_INTERRUPTED: "interrupted"}
