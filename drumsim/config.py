@@ -439,7 +439,8 @@ def config_from_text(text: str) -> Config:
 
 
 # ------------------------------------------------------------------ the schema, for people to read
-KIND_NAMES = {"int": "int", "float": "float", "str": "str", "bool": "bool", "float_auto": 'float or "auto"', "int_auto": 'int or "auto"'}
+KIND_NAMES = {"int": "int", "float": "float", "str": "str", "bool": "bool", "float_auto": 'float or "auto"',
+              "int_auto": 'int or "auto"'}
 
 
 def _toml_value(v) -> str:

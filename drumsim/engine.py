@@ -48,7 +48,7 @@ from numba import njit, prange
 
 from .forces.beams import LINK_OUT_ROWS, link_forces_soa
 from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
-from .integrate import correct, correct_body, correct_parallel, predict, predict_body, predict_parallel
+from .integrate import correct, correct_body, predict, predict_body
 from .neighbors import build_body_index, build_pairs
 from .simd_math import sincos
 

@@ -34,7 +34,6 @@ The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import os
