@@ -5,9 +5,9 @@ come within ``skin`` cm of each other, the bodies belong to different grains, an
 wall bodies (grain −1). The list is rebuilt when some body has moved more than skin/2 since the
 build, so every pair that can touch before the next rebuild is in it.
 
-Pairs come out sorted by (i, j). The order is a function of the build positions alone, so a run
-resumed from a checkpoint (which stores those positions) rebuilds exactly the same list: this is
-what makes resumed runs bit-identical.
+The order of the pairs (build_pairs) is a function of the build positions and the grid alone, so a
+run resumed from a checkpoint (which stores those positions) rebuilds exactly the same list: this
+is what makes resumed runs bit-identical.
 """
 
 import numpy as np
@@ -31,6 +31,10 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
 
     A counting sort puts the bodies of each cell next to each other (in increasing index order), so
     the three cells of a neighbouring row are one contiguous run of the sorted array.
+
+    The pairs come out grouped by the body whose half shell found them (bodies in index order),
+    each group sorted by the partner's index, every pair written (smaller, larger index). The order
+    is a function of the positions and the grid alone.
     """
     n = pos.shape[0]
     cap = pairs.shape[0]
@@ -62,12 +66,26 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
         ri = rb[i] + skin
         gi = grain[i]
         m = 0
-        x0 = max(cx - 1, 0)
+        # half shell: i's own cell (partners j > i), the cell to its right and the three cells of
+        # the row above (every body): each pair of bodies is met once, from the one whose half
+        # shell holds the other, and half the cells of a full 3 × 3 search are left out
         x1 = min(cx + 1, ncell - 1)
-        for ny in range(max(cy - 1, 0), min(cy + 2, ncell)):
-            for s in range(cell_start[ny * ncell + x0], cell_start[ny * ncell + x1 + 1]):
+        for part in range(3):
+            if part == 0:
+                s0 = cell_start[c]
+                s1 = cell_start[c + 1]
+            elif part == 1:
+                s0 = cell_start[c + 1] if cx + 1 < ncell else 0
+                s1 = cell_start[c + 2] if cx + 1 < ncell else 0
+            else:
+                if cy + 1 >= ncell:
+                    break
+                row = (cy + 1) * ncell
+                s0 = cell_start[row + max(cx - 1, 0)]
+                s1 = cell_start[row + x1 + 1]
+            for s in range(s0, s1):
                 j = cell_next[s]
-                if j > i and not _excluded(gi, grain[j]):
+                if (part != 0 or j > i) and not _excluded(gi, grain[j]):
                     dx = pos[j, 0] - xi
                     dy = pos[j, 1] - yi
                     r = ri + rb[j]
@@ -75,7 +93,7 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
                         if count + m < cap:
                             pairs[count + m, 1] = j
                         m += 1
-        # insertion sort of i's partners: canonical order whatever the cell layout
+        # insertion sort of i's partners: one order whatever the order the cells were visited in
         if count + m <= cap:
             for a in range(count + 1, count + m):
                 v = pairs[a, 1]
@@ -84,8 +102,11 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
                     pairs[b + 1, 1] = pairs[b, 1]
                     b -= 1
                 pairs[b + 1, 1] = v
+            # each pair as (smaller index, larger index)
             for a in range(count, count + m):
-                pairs[a, 0] = i
+                j = pairs[a, 1]
+                pairs[a, 0] = min(i, j)
+                pairs[a, 1] = max(i, j)
         count += m
     return count
 

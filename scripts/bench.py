@@ -79,43 +79,56 @@ CASES = {
                            "schedule.settle_speed": 0.0}),
 }
 
-# the child process: build the case, take its starting state from the cache (or make it), time
-CHILD = r"""
-import hashlib, json, sys, time
-from pathlib import Path
-import numba, numpy as np
-from drumsim.config import load_config
-from drumsim.simulation import Simulation
+def case_simulation(name: str, threads: int = 1):
+    """A Simulation of case ``name`` at its cached starting state (made and cached on first use:
+    settled, then SPINUP s turning), on ``threads`` Numba threads (more than 1: the parallel path).
+    Returns (sim, seconds it took to make the state, or 0.0 when it came from the cache)."""
+    import hashlib
 
-config, over, steps, threads, cache = sys.argv[1], json.loads(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), Path(sys.argv[5])
-cfg = load_config(config, over)
-key = hashlib.sha256(cfg.to_toml().encode()).hexdigest()[:16]
-path = cache / f"{key}.npz"
-sim = Simulation(cfg, threads=threads, parallel=threads > 1)
-if path.exists():
-    z = np.load(path)
-    arrays = {k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}
-    sim.restore(arrays, int(z["step"]), int(z["settle_steps"]))
-    made = False
-else:
+    import numpy as np
+
+    from drumsim.config import load_config
+    from drumsim.simulation import Simulation
+
+    c = CASES[name]
+    cfg = load_config(ROOT / "configs" / c["config"], c["over"])
+    # the state depends on the physics and the schedule, not on output or run settings
+    phys = sorted((k, repr(v)) for k, v in cfg.flat().items() if not k.startswith(("output.", "run.")))
+    key = hashlib.sha256(repr(phys).encode()).hexdigest()[:16]
+    path = CACHE / f"{name}-{key}.npz"
+    sim = Simulation(cfg, threads=threads, parallel=threads > 1)
+    if path.exists():
+        z = np.load(path)
+        sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]), int(z["settle_steps"]))
+        return sim, 0.0
     t0 = time.perf_counter()
-    while sim.settle_steps is None:                   # settle (until at rest, or the fixed time)
+    while sim.settle_steps is None:                       # settle: until at rest, or the fixed time
         sim.run(steps=max(1, int(round(0.01 / sim.dt))))
-    sim.run(steps=int(round(float(sys.argv[6]) / sim.dt)))   # turning before the timed steps
-    cache.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    sim.run(steps=int(round(SPINUP / sim.dt)))            # turning before the timed steps
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez(tmp, step=sim.step, settle_steps=sim.settle_steps, **sim.checkpoint_arrays())
     tmp.replace(path)
-    made = time.perf_counter() - t0
-sim.advance(%d)                                       # compiles the kernels, first rebuild
+    return sim, time.perf_counter() - t0
+
+
+# the child process: the case's Simulation, warmed up, then timed
+CHILD = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[4])
+import numba
+from bench import WARM_STEPS, case_simulation
+name, steps, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+sim, made = case_simulation(name, threads)
+sim.advance(WARM_STEPS)                                # compiles the kernels, first rebuild
 t0 = time.perf_counter()
 sim.advance(steps)
 wall = time.perf_counter() - t0
-grains = int((sim.grain >= 0).sum())
+grains = int((sim.bodies.grain >= 0).sum())
 print("RESULT " + json.dumps({"wall_s": wall, "grain_bodies": grains, "bodies": sim.n, "dt": sim.dt,
                               "threads": numba.get_num_threads(), "parallel": sim.parallel,
-                              "pairs": int(sim.nb.nl_int[0]), "made_cache_s": made, "key": key}))
-""" % WARM_STEPS
+                              "made_cache_s": made}))
+"""
 
 
 def bench_case(name: str, threads: int, steps: int) -> dict:
@@ -123,21 +136,20 @@ def bench_case(name: str, threads: int, steps: int) -> dict:
     the parallel path) in a fresh process. Returns the BENCH fields."""
     c = CASES[name]
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT / "configs" / c["config"]), json.dumps(c["over"]),
-                          str(steps), str(threads), str(CACHE), str(SPINUP)],
+    out = subprocess.run([sys.executable, "-c", CHILD, name, str(steps), str(threads), str(Path(__file__).parent)],
                          capture_output=True, text=True, env=env, cwd=ROOT, check=False)
     m = re.search(r"RESULT (.*)", out.stdout)
     if not m:
         raise RuntimeError(f"benchmark {name}/threads={threads} failed:\n{out.stderr[-2000:]}")
     r = json.loads(m.group(1))
     if r["made_cache_s"]:
-        print(f"# {name}: settled state made in {r['made_cache_s']:.0f} s and cached ({r['key']})", flush=True)
+        print(f"# {name}: starting state made in {r['made_cache_s']:.0f} s and cached in {CACHE}", flush=True)
     sps = steps / r["wall_s"]
     unit = "triangle" if c["shape"] == "squares" else "particle"
     return {"name": f"drumsim-{c['shape']}", "case": name, "N": c["over"]["grains.n_grains"], "threads": threads,
             "steps": steps, "dt": r["dt"], "wall_s": r["wall_s"], "steps_per_s": sps, "unit": unit,
             "body_steps_per_s": sps * r["grain_bodies"], "ns_per_body_step": 1e9 / (sps * r["grain_bodies"]),
-            "bodies": r["bodies"], "pairs": r["pairs"]}
+            "bodies": r["bodies"]}
 
 
 def bench_line(r: dict) -> str:

@@ -1,30 +1,35 @@
 #!/usr/bin/env python3
-"""Where a squares step spends its time: each per-step kernel of advance_serial timed alone.
+"""Where a squares step spends its time: each per-step kernel timed alone, on a frozen state.
 
-The bench's drum (250 grains, Ω = 0.5 1/s, δt = 2e-5 s) is settled and spun up, then every kernel
-is called ``--reps`` times inside one compiled loop on the frozen state (so Python's call overhead
-is not counted), and the whole step is timed the same way. Prints µs per call and the pair
-statistics (listed, passing the box test, overlapping).
+The state is one of the bench's cases (scripts/bench.py: legacy, n250, n1000, n2000; cached
+starting states) or a run directory's last checkpoint (``--run``). Every kernel is called
+``--reps`` times inside one compiled loop (so Python's call overhead is not counted), and the whole
+step is timed the same way. Prints µs per call and the pair statistics (listed, passing the box
+test, overlapping), and the pair-list rebuild's cost and interval.
 
-    python scripts/profile_step.py [--reps 2000] [--warm 0.5] [--threads 1]
+    python scripts/profile_step.py [--case n250] [--run RUN] [--reps 2000] [--threads 1] [--cpu-time]
 
-With --threads > 1 the parallel path's kernels are timed instead (rows, gather, prange loops).
+With --threads > 1 the parallel path's kernels are timed instead (its three regions). --cpu-time
+times with the process's CPU time instead of the wall clock: on a machine shared with other jobs it
+leaves out the time the process waited for a core.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 
 
 def _args():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--reps", type=int, default=2000)
-    ap.add_argument("--warm", type=float, default=0.5, help="simulated seconds before timing")
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--case", default="n250", help="a case of scripts/bench.py (legacy, n250, n1000, n2000)")
     ap.add_argument("--run", help="profile the last checkpoint of this run directory instead")
+    ap.add_argument("--reps", type=int, default=2000)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--cpu-time", action="store_true", help="CPU time of this process instead of the wall clock")
     return ap.parse_args()
 
 
@@ -35,10 +40,14 @@ from numba import njit  # noqa: E402
 
 from drumsim import engine as E  # noqa: E402
 from drumsim.forces.contacts import SOA_CHUNK, contact_forces_soa  # noqa: E402
-from drumsim.integrate import correct, correct_parallel, predict, predict_parallel  # noqa: E402
+from drumsim.integrate import correct, predict  # noqa: E402
 from drumsim.simulation import Simulation  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+from bench import case_simulation  # noqa: E402
+
+clock = time.process_time if ARGS.cpu_time else time.perf_counter
 
 
 @njit
@@ -84,84 +93,85 @@ def _box_pass(pairs, npairs, box):
 def timed(kernel, *args, reps):
     """µs per call of kernel(*args), timed over ``reps`` calls after a compiling one."""
     _repeat(1, kernel, args)
-    t0 = time.perf_counter()
+    t0 = clock()
     _repeat(reps, kernel, args)
-    return (time.perf_counter() - t0) / reps * 1e6
+    return (clock() - t0) / reps * 1e6
 
 
 def main():
     args = ARGS
-    over = {"grains.n_grains": 250, "schedule.omega_min": 0.5, "schedule.omega_max": 0.5,
-            "schedule.branches": "up", "schedule.settle_time": 0.3, "schedule.relax_time": 0.2,
-            "schedule.stage_time": 100.0, "time.dt": 2e-5}
     if args.run:
         sim = Simulation.from_run(args.run, threads=args.threads)
+        label = args.run
     else:
-        sim = Simulation.from_config(ROOT / "configs" / "paper.toml", overrides=over, threads=args.threads)
-        sim.run(int(round(args.warm / 2e-5)))
-    b = sim.nb
+        sim, _ = case_simulation(args.case, args.threads)
+        label = f"case {args.case}"
+    st = sim.stepper          # the squares model's arrays (drumsim/models/squares/step.py)
+    b = st.nb
     reps = args.reps
-    sim.advance(10)
-    t0 = time.perf_counter()
+    steps0, builds0 = sim.step, int(b.nl_int[2])
+    sim.advance(200)
+    t0 = clock()
     sim.advance(reps)
-    t_step = (time.perf_counter() - t0) / reps * 1e6
-    g = sim.gear.copy()
-    f = sim.force_buf.copy()
-    half_dt2 = 0.5 * sim.dt ** 2
-    inv_dt = 1.0 / sim.dt
-    state = (sim.gear, sim.wv, sim.box)
+    t_step = (clock() - t0) / reps * 1e6
+    interval = (sim.step - steps0) / max(int(b.nl_int[2]) - builds0, 1)
+    g = st.gear.copy()
+    f = st.force_buf.copy()
+    half_dt2 = 0.5 * st.dt ** 2
+    inv_dt = 1.0 / st.dt
+    state = (st.gear, st.wv, st.box)
+    npairs = int(b.nl_int[0])
     if sim.parallel:
+        clk = st.clock.copy()
         rows = [
-            ("predict", timed(predict_parallel, g, reps=reps)),
-            ("correct", timed(correct_parallel, g, f, sim.inv_mass, sim.inv_inertia, half_dt2, sim.coef,
-                              reps=reps)),
-            ("frames", timed(E.frames_parallel, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm, f,
-                             sim.trig, reps=reps)),
-            ("pair rows", timed(E.pairs_rows_parallel, b.pairs, b.nl_int[0], *state, sim.size, sim.prm[E.P_Y],
-                                b.cand, b.pX, b.pR, b.pair_out, reps=reps)),
-            ("link rows", timed(E.links_rows_parallel, sim.link_ij, sim.link_blk, sim.gear, sim.box, inv_dt,
-                                sim.lX, sim.lR, sim.link_out, reps=reps)),
-            ("gather", timed(E.gather_parallel, sim.link_start, sim.link_entries, sim.link_out, b.body_start,
-                             b.body_entries, b.pair_out, f, reps=reps)),
+            ("bodies (predict, drive, frames)",
+             timed(E.bodies_parallel, g, st.drive_of, st.drive_ref, clk[0], 0.5, st.dt, st.verts, st.wv.copy(),
+                   st.box.copy(), st.mass, st.prm, f, st.trig.copy(), reps=reps)),
+            ("force lanes (pairs, links)",
+             timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[E.P_Y], b.cand, b.pX, b.pR,
+                   st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, reps=reps)),
+            ("sum lanes, correct", timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
+                                         st.inv_inertia, half_dt2, st.coef, reps=reps)),
         ]
     else:
         rows = [
             ("predict", timed(predict, g, reps=reps)),
-            ("correct", timed(correct, g, f, sim.inv_mass, sim.inv_inertia, half_dt2, sim.coef, reps=reps)),
-            ("frames", timed(E.frames, sim.gear, sim.verts, sim.wv, sim.box, sim.mass, sim.prm, f, sim.trig,
+            ("correct", timed(correct, g, f, st.inv_mass, st.inv_inertia, half_dt2, st.coef, reps=reps)),
+            ("frames", timed(E.frames, st.gear, st.verts, st.wv, st.box, st.mass, st.prm, f, st.trig,
                              reps=reps)),
-            ("pairs", timed(E.pairs_scatter, b.pairs, b.nl_int[0], *state, sim.size, sim.prm[E.P_Y], b.cand,
+            ("pairs", timed(E.pairs_scatter, b.pairs, npairs, *state, st.size, st.prm[E.P_Y], b.cand,
                             b.pX, b.pR, f, reps=reps)),
-            ("links", timed(E.links_scatter, sim.link_ij, sim.link_blk, sim.gear, sim.box, inv_dt, sim.lX,
-                            sim.lR, f, reps=reps)),
+            ("links", timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, st.box, inv_dt, st.lX,
+                            st.lR, f, reps=reps)),
         ]
-    nb = b
-    nl_int = nb.nl_int.copy()
-    t_build = timed(_rebuild, sim.gear, sim.rb, sim.grain, sim.prm, nb.pairs.copy(),
-                    nb.body_start.copy(), nb.body_entries.copy(), nb.nl_ref.copy(), nl_int,
-                    sim.cell_start.copy(), nb.cell_next.copy(), nb.cell_tmp.copy(), reps=max(reps // 10, 1))
+    nl_int = b.nl_int.copy()
+    t_build = timed(_rebuild, st.gear, st.rb, st.grain, st.prm, b.pairs.copy(),
+                    b.body_start.copy(), b.body_entries.copy(), b.nl_ref.copy(), nl_int,
+                    st.cell_start.copy(), b.cell_next.copy(), b.cell_tmp.copy(), reps=max(reps // 10, 1))
     rows.append(("one rebuild", t_build))
-    extra = []
+    extra = [f"the list was rebuilt every {interval:.0f} steps over the {sim.step - steps0} timed steps: "
+             f"{t_build / interval:.1f} µs per step"]
     if not sim.parallel:
         # the contacts' parts: box test and gather timed alone, the rest (SIMD kernel and sums) by
         # difference; the kernel's cost per pair on one gathered block, in cache as in the step
-        npairs = int(b.nl_int[0])
-        t_gather = timed(_pair_gather, b.pairs, npairs, *state, sim.size, b.cand, b.pX, reps=reps)
+        t_gather = timed(_pair_gather, b.pairs, npairs, *state, st.size, b.cand, b.pX, reps=reps)
         t_pairs = dict(rows)["pairs"]
-        m = E.gather_pair_block(b.pairs, 0, min(SOA_CHUNK, npairs), *state, sim.size, b.cand[0], b.pX[0])
-        ns = timed(_hot_kernel, m, b.pX[0], sim.prm[E.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
-        extra = [f"pairs = box test and gather {t_gather:.1f} µs + SIMD kernel and sums {t_pairs - t_gather:.1f} µs;"
-                 f" the kernel takes {ns:.1f} ns per box-passing pair"]
-    npairs = int(b.nl_int[0])
-    npass = _box_pass(b.pairs, npairs, sim.box)
-    sim._evaluate(force_build=False)
-    nover = int((sim.nb_api.pair_out[:int(sim.nb_api.nl_int[0]), 4] > 0).sum())
-    rebuilds = int(b.nl_int[2])
-    print(f"bodies {sim.n}, links {len(sim.link_ij)}, listed pairs {npairs}, box-pass {npass}, "
-          f"overlapping {nover}, rebuilds so far {rebuilds} in {sim.step} steps")
-    print(f"{'whole step':>14s} {t_step:8.1f} µs  ({1e6 / t_step:,.0f} steps/s)")
+        m = E.gather_pair_block(b.pairs, 0, min(SOA_CHUNK, npairs), *state, st.size, b.cand[0], b.pX[0])
+        ns = timed(_hot_kernel, m, b.pX[0], st.prm[E.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
+        extra.append(f"pairs = box test and gather {t_gather:.1f} µs ({t_gather * 1e3 / npairs:.1f} ns per listed "
+                     f"pair) + SIMD kernel and sums {t_pairs - t_gather:.1f} µs; the kernel takes {ns:.1f} ns per "
+                     f"box-passing pair")
+    npass = _box_pass(b.pairs, npairs, st.box)
+    ev = st.evaluate(force_build=False)
+    nover = int((ev.pair_out[:ev.n_pairs, 4] > 0).sum())
+    grains = int((st.grain >= 0).sum())
+    print(f"{label}: {sim.n} bodies ({grains} in grains), {len(st.link_ij)} links, listed pairs {npairs}, "
+          f"box-pass {npass}, overlapping {nover}; δt = {st.dt:g} s; {'CPU' if args.cpu_time else 'wall'} time, "
+          f"{args.threads} thread(s)")
+    print(f"{'whole step':>32s} {t_step:8.1f} µs  ({1e6 / t_step:,.0f} steps/s, "
+          f"{t_step * 1e3 / grains:.1f} ns per triangle-step)")
     for name, t in rows:
-        print(f"{name:>14s} {t:8.1f} µs")
+        print(f"{name:>32s} {t:8.1f} µs")
     for line in extra:
         print(line)
 

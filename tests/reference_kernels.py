@@ -4,7 +4,10 @@ within 1e-12 relative where the summation order changed. Not imported by drumsim
 
 from numba import njit
 
-from drumsim.forces.contacts import SOA_STRIDE
+from drumsim import engine as E
+from drumsim.forces.beams import link_forces_soa
+from drumsim.forces.contacts import SOA_CHUNK, SOA_STRIDE, contact_forces_soa
+from drumsim.integrate import correct_parallel, predict_parallel
 
 
 @njit(cache=True)
@@ -38,3 +41,75 @@ def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
         X[16 * C + m] = min(size[a], size[b])
         m += 1
     return m
+
+
+@njit(cache=True)
+def pairs_scatter_old(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
+    """engine.pairs_scatter before 2026-12-15 (branchy gather, the chunk loop written out)."""
+    C = SOA_STRIDE
+    for lo in range(0, npairs, SOA_CHUNK):
+        hi = min(lo + SOA_CHUNK, npairs)
+        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand[0], X[0])
+        contact_forces_soa(m, X[0], Y, R[0])
+        for i in range(m):
+            k = cand[0, i]
+            a = pairs[k, 0]
+            b = pairs[k, 1]
+            fbx = R[0, i]
+            fby = R[0, C + i]
+            force[a, 0] -= fbx
+            force[a, 1] -= fby
+            force[a, 2] += R[0, 2 * C + i]
+            force[b, 0] += fbx
+            force[b, 1] += fby
+            force[b, 2] += R[0, 3 * C + i]
+
+
+@njit(cache=True)
+def links_scatter_old(link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
+    """engine.links_scatter before 2026-12-15."""
+    C = SOA_STRIDE
+    nl = link_ij.shape[0]
+    for c in range((nl + SOA_CHUNK - 1) // SOA_CHUNK):
+        lo = c * SOA_CHUNK
+        n = min(SOA_CHUNK, nl - lo)
+        E.gather_link_block(link_ij, lo, n, gear, box, inv_dt, lX[0])
+        link_forces_soa(n, lX[0], link_blk[c], lR[0])
+        for i in range(n):
+            a = link_ij[lo + i, 0]
+            b = link_ij[lo + i, 1]
+            fax = lR[0, i]
+            fay = lR[0, C + i]
+            force[a, 0] += fax
+            force[a, 1] += fay
+            force[a, 2] += lR[0, 2 * C + i]
+            force[b, 0] -= fax
+            force[b, 1] -= fay
+            force[b, 2] += lR[0, 3 * C + i]
+
+
+@njit(cache=True)
+def advance_parallel_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, driven, drive_ref,
+                         link_ij, link_blk, link_start, link_entries, pairs, body_start, body_entries, nl_ref,
+                         nl_int, cell_start, cell_next, cell_tmp, wv, box, trig, cand, pX, pR, lX, lR, pair_out,
+                         link_out, force, prm, clock, coef):
+    """engine.advance_parallel before 2026-12-15: six parallel regions per step, per-pair and
+    per-link rows gathered per body through the CSR indices."""
+    dt = prm[E.P_DT]
+    inv_dt = 1.0 / dt
+    half_dt2 = 0.5 * dt * dt
+    omega = prm[E.P_OMEGA]
+    for _ in range(nsteps):
+        predict_parallel(gear)
+        clock[0] += omega * dt
+        E.drive_all(gear, driven, drive_ref, clock[0], omega, dt)
+        st = E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                             cell_start, cell_next, cell_tmp, False, True)
+        if st != E.STATUS_OK:
+            return st
+        E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
+        E.pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[E.P_Y], cand, pX, pR, pair_out)
+        E.links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
+        E.gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
+        correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+    return E.STATUS_OK

@@ -50,7 +50,7 @@ def test_find_config_resolves_names_and_leaves_files_alone(tmp_path, monkeypatch
 def test_every_key_has_a_unit_and_a_doc():
     for dotted, key in KEYS.items():
         assert key.unit and key.doc, dotted
-        assert key.unit != "-" or key.kind in ("str", "int"), dotted      # every number has a unit
+        assert key.unit != "-" or key.kind in ("str", "int", "bool"), dotted      # every number has a unit
         if key.kind in ("float", "float_auto") and key.unit not in ("1", "rad"):
             assert any(u in key.unit for u in ("cm", "s", "g")), (dotted, key.unit)   # CGS
 
@@ -75,7 +75,8 @@ def test_describe_keys_lists_every_key_with_default_and_range():
         assert sum(line.split()[0] == k for line in plain if line.strip()) == 1, k
     # the toml form is a config: read back, it gives every default
     cfg = config_from_text(describe_keys("toml").replace('dt = "auto"', "dt = 1e-5"))
-    assert cfg.flat() == {**{k: key.default for k, key in KEYS.items()}, "time.dt": 1e-5}
+    # ("auto" keys come back resolved: the wall by the grain model, 56 elements in the paper's drum)
+    assert cfg.flat() == {**{k: key.default for k, key in KEYS.items()}, "time.dt": 1e-5, "drum.wall_elements": 56}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])

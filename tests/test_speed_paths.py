@@ -9,7 +9,8 @@ from drumsim.forces.contacts import SOA_CHUNK, SOA_STRIDE, X_ROWS
 from drumsim.simulation import Simulation
 
 from conftest import TINY
-from reference_kernels import gather_pair_block_branchy
+from reference_kernels import (advance_parallel_old, gather_pair_block_branchy, links_scatter_old,
+                               pairs_scatter_old)
 
 
 @pytest.fixture(scope="module")
@@ -74,3 +75,83 @@ def test_gather_equals_branchy_gather_settled(settled_sim):
     old = _blocks(gather_pair_block_branchy, sim.nb.pairs, npairs, sim.gear, sim.wv, sim.box, sim.size)
     assert 0 < sum(b[0] for b in old) < npairs
     _assert_same_blocks(new, old)
+
+
+def _copy_state(st):
+    """A deep copy of the arrays one step changes (gear, clock, the pair list, scratch)."""
+    return {k: np.array(getattr(st, k), copy=True) for k in ("gear", "clock", "force_buf")}
+
+
+def test_serial_scatter_equals_old_scatter(settled_sim):
+    """pairs_scatter and links_scatter (now one chunk/block function shared with the lanes)
+    add the same forces, bit for bit, as the pre-change kernels."""
+    st = settled_sim.stepper
+    n = st.n
+    wv, box, trig, f0 = np.zeros((n, 3, 2)), np.zeros((n, 6)), np.zeros((2, n)), np.zeros((n, 3))
+    E.frames(st.gear, st.verts, wv, box, st.mass, st.prm, f0, trig)
+    npairs = int(st.nb.nl_int[0])
+    inv_dt = 1.0 / st.dt
+    got, ref = f0.copy(), f0.copy()
+    E.pairs_scatter(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[E.P_Y], st.nb.cand, st.nb.pX,
+                    st.nb.pR, got)
+    E.links_scatter(st.link_ij, st.link_blk, st.gear, box, inv_dt, st.lX, st.lR, got)
+    pairs_scatter_old(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[E.P_Y], st.nb.cand, st.nb.pX,
+                      st.nb.pR, ref)
+    links_scatter_old(st.link_ij, st.link_blk, st.gear, box, inv_dt, st.lX, st.lR, ref)
+    assert not np.array_equal(got, f0)        # contacts and beams did add something
+    assert np.array_equal(got, ref)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
+    """One step of the fused parallel path (three regions, force lanes) against one step of the
+    pre-change parallel path (six regions, per-pair rows and the CSR gather), from the same state
+    with the ring turning: forces within 1e-12 of their scale, and the state after the step too."""
+    import numba
+
+    st = settled_sim.stepper
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    st.prm[E.P_OMEGA] = 1.0
+    st.prm[E.P_DRAG] = 0.0
+    saved = _copy_state(st)
+    b = st.nb
+    # the serial run never needed the CSR body index that the old parallel step gathers through
+    body_start, body_entries = b.body_start.copy(), b.body_entries.copy()
+    E.build_body_index(b.pairs, int(b.nl_int[0]), st.n, body_start, body_entries)
+    arrays = {}
+    for which in ("new", "old"):
+        gear = saved["gear"].copy()
+        clock = saved["clock"].copy()
+        force = np.zeros_like(saved["force_buf"])
+        nl_ref = b.nl_ref.copy()
+        nl_int = b.nl_int.copy()
+        pairs = b.pairs.copy()
+        if which == "new":
+            status = E.advance_parallel(
+                1, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.species,
+                st.drive_of, st.drive_ref, st.link_ij, st.link_blk, st.link_start, st.link_entries, pairs,
+                b.body_start.copy(), b.body_entries.copy(), nl_ref, nl_int, st.cell_start.copy(), b.cell_next.copy(),
+                b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
+                b.pR, st.lX, st.lR, np.zeros_like(st.lane_force), force, st.prm, clock, st.coef)
+        else:
+            status = advance_parallel_old(
+                1, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.driven,
+                st.drive_ref, st.link_ij, st.link_blk, st.link_start, st.link_entries, pairs,
+                body_start, body_entries, nl_ref, nl_int, st.cell_start.copy(), b.cell_next.copy(),
+                b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
+                b.pR, st.lX, st.lR, np.zeros_like(b.pair_out), np.zeros_like(st.link_out), force, st.prm, clock,
+                st.coef)
+        assert status == E.STATUS_OK
+        arrays[which] = (gear, force, clock)
+    (g1, f1, c1), (g2, f2, c2) = arrays["new"], arrays["old"]
+    assert c1[0] == c2[0]
+    scale = np.abs(f2).max(axis=0)
+    assert np.all(scale > 0)
+    assert np.all(np.abs(f1 - f2) <= 1e-12 * scale)
+    assert np.array_equal(f1 != 0, f2 != 0)
+    for k in range(6):
+        s = np.abs(g2[k]).max(axis=0) + 1e-300
+        assert np.all(np.abs(g1[k] - g2[k]) <= 1e-12 * s), k
+    # the driven ring moved exactly as before (no summation involved)
+    d = st.driven
+    assert np.array_equal(g1[:, d], g2[:, d])
