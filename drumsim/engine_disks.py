@@ -37,7 +37,6 @@ Arrays (N bodies, L springs, K pair capacity, Gc compound grains; see engine.py 
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 from .engine import (P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA,
@@ -389,41 +388,3 @@ def evaluate_forces_disks(gear, mass, rb, size, grain, inv_mass, link_ij, link_p
                     pair_out, force)
     grain_couples(cg_start, gear, mass, cg_state, force)
     return STATUS_OK
-
-
-# ------------------------------------------------------------------------------------------------
-# glue for Simulation (simulation.py dispatches here when grains.shape is not "squares")
-# ------------------------------------------------------------------------------------------------
-
-
-class DiskArrays:
-    """Per-grain arrays of the disk drivers: ``cg_start [Gc+1]`` (compound grain g owns bodies
-    5g..5g+4) and the scratch ``cg_state [Gc, 4]``; Gc = 0 for the disks model."""
-
-    def __init__(self, cfg, sc):
-        from .scenario_disks import COMPOUND_BODIES
-        ncg = sc.n_grains if cfg["grains.shape"] == "compound" else 0
-        self.cg_start = (COMPOUND_BODIES * np.arange(ncg + 1)).astype(np.int64)
-        self.cg_state = np.zeros((ncg, 4))
-
-
-def advance_sim(sim, nsteps: int, b) -> int:
-    """``Simulation.advance`` for the disk models: nsteps with the serial or the parallel driver on
-    the neighbour buffers ``b``; returns the driver's status."""
-    fn = advance_disks_parallel if sim.parallel else advance_disks_serial
-    d = sim.disk_arrays
-    return fn(nsteps, sim.gear, sim.inv_mass, sim.inv_inertia, sim.mass, sim.rb, sim.size, sim.grain,
-              sim.driven, sim.drive_ref, sim.link_ij, sim.link_par, sim.link_start, sim.link_entries,
-              b.pairs, b.body_start, b.body_entries, b.nl_ref, b.nl_int, sim.cell_start, b.cell_next,
-              b.cell_tmp, b.pair_out, sim.link_out, sim.force_buf, d.cg_start, d.cg_state, sim.prm,
-              sim.clock, sim.coef)
-
-
-def forces_sim(sim, b) -> int:
-    """``Simulation.forces`` for the disk models, on the neighbour buffers ``b``; fills sim.force_buf."""
-    d = sim.disk_arrays
-    return evaluate_forces_disks(sim.gear, sim.mass, sim.rb, sim.size, sim.grain, sim.inv_mass,
-                                 sim.link_ij, sim.link_par, sim.link_start, sim.link_entries, b.pairs,
-                                 b.body_start, b.body_entries, b.nl_ref, b.nl_int, sim.cell_start,
-                                 b.cell_next, b.cell_tmp, b.pair_out, sim.link_out, sim.force_buf,
-                                 d.cg_start, d.cg_state, sim.prm)
