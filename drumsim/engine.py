@@ -48,7 +48,7 @@ from numba import njit, prange
 
 from .forces.beams import LINK_OUT_ROWS, link_forces_soa
 from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
-from .integrate import correct, correct_body, predict, predict_body
+from .integrate import correct, correct_body, predict, predict_parallel
 from .neighbors import build_body_index, build_pairs
 from .simd_math import sincos
 
@@ -81,11 +81,9 @@ SPECIES_WALL_DRIVEN = 3
 STATUS_OK = 0
 STATUS_OVERFLOW = 1
 
-# the fused parallel step (advance_parallel): force lanes, each with its own buffer and scratch
-# slot (the sums depend on this number, not on the thread count), and the bodies per block of
-# its first region
+# the parallel step's force lanes (advance_parallel), each with its own buffer and scratch slot:
+# the sums depend on this number, not on the thread count
 LANES = 4
-BODY_BLOCK = 256
 
 
 @njit(cache=True)
@@ -126,15 +124,6 @@ def body_trig(gear, cos_out, sin_out):
         s, c = sincos(gear[0, i, 2])
         cos_out[i] = c
         sin_out[i] = s
-
-
-@njit(cache=True, error_model="numpy")
-def body_trig_range(gear, lo, hi, cos_out, sin_out):
-    """``body_trig`` for bodies lo..hi−1 (a block of the fused parallel step)."""
-    for k in range(hi - lo):
-        s, c = sincos(gear[0, lo + k, 2])
-        cos_out[lo + k] = c
-        sin_out[lo + k] = s
 
 
 @njit(cache=True, inline="always")
@@ -397,29 +386,9 @@ def gather_parallel(link_start, link_entries, link_out, body_start, body_entries
 
 
 @njit(cache=True, parallel=True)
-def bodies_parallel(gear, drive_of, drive_ref, phase, omega, dt, verts, wv, box, mass, prm, force, trig):
-    """The first region of the fused parallel step, over blocks of BODY_BLOCK bodies: predict
-    every body (the driven wall bodies instead take their exact ring motion; drive_of [N] is the
-    index into drive_ref [D, 3] or −1), then their cos/sin and frames (as ``frames``)."""
-    n = gear.shape[1]
-    for blk in prange((n + BODY_BLOCK - 1) // BODY_BLOCK):
-        lo = blk * BODY_BLOCK
-        hi = min(lo + BODY_BLOCK, n)
-        for i in range(lo, hi):
-            d = drive_of[i]
-            if d >= 0:
-                _drive_body(gear, i, drive_ref[d], phase, omega, dt)
-            else:
-                predict_body(gear, i)
-        body_trig_range(gear, lo, hi, trig[0], trig[1])
-        for i in range(lo, hi):
-            _frame(i, gear, verts, wv, box, mass, prm, force, trig)
-
-
-@njit(cache=True, parallel=True)
 def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
                           lX, lR, lane_force):
-    """The second region: the pair chunks and link blocks dealt to LANES lanes (chunk c to lane
+    """The parallel step's force region: the pair chunks and link blocks dealt to LANES lanes (chunk c to lane
     c mod LANES), each adding into its own force buffer lane_force [LANES, N, 3] with its own
     scratch slot. Which lane adds what depends on LANES alone, not on the number of threads, so
     the sums (and a resumed run) are the same on any thread count."""
@@ -441,7 +410,7 @@ def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, l
 
 @njit(cache=True, parallel=True)
 def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef):
-    """The third region, per body: force += the lanes' sums (lane 0 first), then the corrector."""
+    """The parallel step's last region, per body: force += the lanes' sums (lane 0 first), then the corrector."""
     for i in prange(force.shape[0]):
         for d in range(3):
             s = force[i, d]
@@ -511,25 +480,29 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
 
 @njit(cache=True)
 def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
-                     drive_of, drive_ref, link_ij, link_blk, link_start, link_entries,
+                     driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
                      wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm, clock, coef):
-    """Same as advance_serial over Numba's threads, in three parallel regions per step (Numba has
-    no barrier inside one): bodies (predict, drive, frames), force lanes (pairs and links), bodies
-    (sum the lanes, correct). The pair-list rebuild runs between the first two, on one thread.
-    drive_of [N]: index into drive_ref or −1; lane_force [LANES, N, 3] scratch; cand, pX, pR, lX, lR
-    need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial sums)."""
+    """Same as advance_serial over Numba's threads, in four parallel regions per step: predict,
+    frames, the force lanes (pairs and links), and the sum of the lanes with the corrector. (One
+    region per kernel: Numba has no barrier inside one, and the per-body kernels only vectorise as
+    loops over all bodies from index 0; blocks of them ran 1.6–2.4× slower.) The ring drive and the
+    pair-list rebuild run on one thread between them. lane_force [LANES, N, 3] scratch; cand, pX,
+    pR, lX, lR need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial
+    sums)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     for _ in range(nsteps):
+        predict_parallel(gear)
         clock[0] += omega * dt
-        bodies_parallel(gear, drive_of, drive_ref, clock[0], omega, dt, verts, wv, box, mass, prm, force, trig)
+        drive_all(gear, driven, drive_ref, clock[0], omega, dt)
         st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
                            cell_start, cell_next, cell_tmp, False, False)
         if st != STATUS_OK:
             return st
+        frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
         forces_lanes_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, link_ij, link_blk,
                               inv_dt, lX, lR, lane_force)
         reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef)

@@ -40,7 +40,7 @@ from numba import njit  # noqa: E402
 
 from drumsim import engine as E  # noqa: E402
 from drumsim.forces.contacts import SOA_CHUNK, contact_forces_soa  # noqa: E402
-from drumsim.integrate import correct, predict  # noqa: E402
+from drumsim.integrate import correct, predict, predict_parallel  # noqa: E402
 from drumsim.simulation import Simulation  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,11 +122,10 @@ def main():
     state = (st.gear, st.wv, st.box)
     npairs = int(b.nl_int[0])
     if sim.parallel:
-        clk = st.clock.copy()
         rows = [
-            ("bodies (predict, drive, frames)",
-             timed(E.bodies_parallel, g, st.drive_of, st.drive_ref, clk[0], 0.5, st.dt, st.verts, st.wv.copy(),
-                   st.box.copy(), st.mass, st.prm, f, st.trig.copy(), reps=reps)),
+            ("predict", timed(predict_parallel, g, reps=reps)),
+            ("frames", timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass, st.prm, f,
+                             st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
              timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[E.P_Y], b.cand, b.pX, b.pR,
                    st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, reps=reps)),

@@ -104,7 +104,7 @@ def test_serial_scatter_equals_old_scatter(settled_sim):
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
-    """One step of the fused parallel path (three regions, force lanes) against one step of the
+    """One step of the parallel path (four regions, force lanes) against one step of the
     pre-change parallel path (six regions, per-pair rows and the CSR gather), from the same state
     with the ring turning: forces within 1e-12 of their scale, and the state after the step too."""
     import numba
@@ -129,7 +129,7 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
         if which == "new":
             status = E.advance_parallel(
                 1, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.species,
-                st.drive_of, st.drive_ref, st.link_ij, st.link_blk, st.link_start, st.link_entries, pairs,
+                st.driven, st.drive_ref, st.link_ij, st.link_blk, st.link_start, st.link_entries, pairs,
                 b.body_start.copy(), b.body_entries.copy(), nl_ref, nl_int, st.cell_start.copy(), b.cell_next.copy(),
                 b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
                 b.pR, st.lX, st.lR, np.zeros_like(st.lane_force), force, st.prm, clock, st.coef)

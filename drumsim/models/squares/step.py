@@ -31,16 +31,14 @@ class SquaresStepper(Stepper):
         self.trig = np.zeros((2, n))
         self.api_wv = np.zeros((n, 3, 2))
         self.api_box = np.zeros((n, 6))
-        # the fused parallel step: per body its index into drive_ref (or −1), and the force lanes
-        self.drive_of = np.full(n, -1, dtype=np.int64)
-        self.drive_of[self.driven] = np.arange(len(self.driven))
+        # the parallel step's force lanes (engine.LANES buffers)
         self.lane_force = np.zeros((E.LANES, n, 3))
 
     def _advance_kernel(self, nsteps: int) -> int:
         b = self.nb
         if self.parallel:
             return E.advance_parallel(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts,
-                                      self.rb, self.size, self.grain, self.species, self.drive_of, self.drive_ref,
+                                      self.rb, self.size, self.grain, self.species, self.driven, self.drive_ref,
                                       self.link_ij, self.link_blk, self.link_start, self.link_entries, b.pairs,
                                       b.body_start, b.body_entries, b.nl_ref, b.nl_int, self.cell_start,
                                       b.cell_next, b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR,
