@@ -52,7 +52,10 @@ def main(ctx):
 @click.option("--quiet", is_flag=True, help="no progress and no summary")
 @click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Numba threads (default run.threads, 1)")
 @click.option("--overwrite", is_flag=True, help="replace the drumsim output already in the run directory")
-def run(config, run_dir, sets, resume, quiet, threads, overwrite):
+@click.option("--from", "source", default=None, metavar="RUN[:TIME]",
+              help="start from another run's state: its last checkpoint, or at TIME s its kept checkpoint "
+                   "or nearest trajectory frame (same bodies; settling skipped; docs/RUNS.md)")
+def run(config, run_dir, sets, resume, quiet, threads, overwrite, source):
     """Run a scenario (no CONFIG: the built-in demo) into a run directory."""
     from .config import parse_set
     from .runner import execute_run
@@ -62,7 +65,7 @@ def run(config, run_dir, sets, resume, quiet, threads, overwrite):
         from pathlib import Path
         run_dir = str(Path("runs") / (Path(config).stem if config else "demo"))
     return execute_run(config, run_dir, overrides, resume=resume, quiet=quiet, threads=threads,
-                       overwrite=overwrite)
+                       overwrite=overwrite, source_spec=source)
 
 
 @main.command()

@@ -111,6 +111,11 @@ SCHEMA: dict[str, Any] = {
         "frame_interval": Key(0.01, "float", positive=True, doc="s of simulated time"),
         "sample_interval": Key(0.001, "float", positive=True, doc="s of simulated time"),
         "checkpoint_interval": Key(1.0, "float", positive=True, doc="s of simulated time"),
+        "keep_checkpoints": Key(1, "int", lo=1, hi=100000,
+                                doc="checkpoints kept: 1 = checkpoint.h5 only; K > 1 also keeps the last K "
+                                    "in checkpoints/ (for --from RUN:TIME, docs/RUNS.md)"),
+        "author": Key("", "str", doc="name in the trajectory's /h5md/author; \"\" = $DRUMSIM_AUTHOR, else the user"),
+        "author_email": Key("", "str", doc="email in /h5md/author; \"\" = $DRUMSIM_AUTHOR_EMAIL, else none"),
     },
     "run": {
         # 1 by default: on the 2-core machine this project is measured on, the parallel path is

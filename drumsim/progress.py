@@ -1,20 +1,66 @@
 """Progress and the end-of-run summary (DESIGN §5): a rich bar on a terminal, plain lines when not
-a terminal, nothing with ``--quiet``. Reporting never touches the simulation state."""
+a terminal, nothing with ``--quiet``; and ``RUN/log.txt`` (``RunLog``), which gets every line the
+console shows (the plain progress lines even under a bar or ``--quiet``), every warning and the
+final lines, each with its UTC time. Reporting never touches the simulation state."""
 
 from __future__ import annotations
 
+import io
 import sys
 import time
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .console import kernels_cached, make_console
+from .console import BATCH_WIDTH, kernels_cached, make_console
+from .provenance import utc_now
+
+PLAIN_EVERY = 30.0   # s of wall time between plain progress lines (and lines of the log)
+LOG_NAME = "log.txt"
+
+
+class RunLog:
+    """``RUN/log.txt``: appended (a ``--resume`` adds to it), line-buffered, every line prefixed
+    with its UTC time (ISO 8601). A log that cannot be written is reported once and then left
+    alone: it is a record, and losing it must not stop the run."""
+
+    def __init__(self, path):
+        self.path = path
+        self._f = open(path, "a", encoding="utf-8", buffering=1)  # noqa: SIM115 (open for the run's life)
+
+    def write(self, text: str) -> None:
+        if self._f is None:
+            return
+        try:
+            for line in str(text).splitlines() or [""]:
+                self._f.write(f"{utc_now()} {line.rstrip()}\n")
+        except OSError as exc:
+            print(f"warning: {self.path}: cannot write the log ({exc.strerror or exc}); going on "
+                  f"without it", file=sys.stderr)
+            self.close()
+
+    def close(self) -> None:
+        if self._f is not None:
+            try:
+                self._f.close()
+            except OSError:
+                pass
+            self._f = None
+
+
+def plain_text(renderable) -> str:
+    """A rich renderable (a table) as the plain, full-width text a batch console shows."""
+    from rich.console import Console
+
+    buf = io.StringIO()
+    Console(file=buf, width=BATCH_WIDTH, soft_wrap=True, color_system=None, force_terminal=False).print(renderable)
+    return buf.getvalue()
 
 
 class Reporter:
-    def __init__(self, quiet=False, console=None):
+    def __init__(self, quiet=False, console=None, log: RunLog | None = None):
         self.quiet = quiet
+        self.log = log
         self.console = console or make_console(stderr=False)
         self.tty = self.console.is_terminal
         self._bar = None
@@ -23,20 +69,23 @@ class Reporter:
         self._t0 = time.perf_counter()
 
     def message(self, text):
+        """A line on the console (not with --quiet) and in the log."""
+        if self.log is not None:
+            self.log.write(text)
         if not self.quiet:
             self.console.print(text)
 
     def start(self, run):
-        if self.quiet:
-            return
         sim = run.sim
         if not kernels_cached():
-            self.console.print("compiling the kernels (the first run of this drumsim source; about a minute, "
-                               "cached afterwards) …")
+            self.message("compiling the kernels (the first run of this drumsim source; about a minute, "
+                         "cached afterwards) …")
         total_t = sim.total_steps * sim.dt
-        self.console.print(f"drumsim: {sim.scenario.n_grains} grains ({sim.cfg['grains.shape']}), "
-                           f"{sim.n} bodies, δt = {sim.dt:g} s, {total_t:.3g} s simulated in "
-                           f"{len(sim.schedule)} segments, {sim.threads} thread(s) → {run.dir}")
+        self.message(f"drumsim: {sim.scenario.n_grains} grains ({sim.cfg['grains.shape']}), "
+                     f"{sim.n} bodies, δt = {sim.dt:g} s, {total_t:.3g} s simulated in "
+                     f"{len(sim.schedule)} segments, {sim.threads} thread(s) → {run.dir}")
+        if self.quiet:
+            return
         if self.tty:
             self._bar = Progress(
                 TextColumn("t = {task.fields[t]:8.3f} / {task.fields[tt]:.2f} s"),
@@ -50,22 +99,25 @@ class Reporter:
                                             t=sim.time, tt=total_t, stage=-1, omega=0.0, sps=0.0)
 
     def update(self, sim, steps_per_s):
-        if self.quiet:
+        if self.quiet and self.log is None:
             return
         seg_stage = next((s.stage for s in sim.schedule if sim.step < s.end), sim.schedule[-1].stage)
         if self._bar is not None:
             self._bar.update(self._task, completed=sim.step, t=sim.time, stage=seg_stage,
                              omega=sim.omega, sps=steps_per_s)
-        else:
-            now = time.perf_counter()
-            if now - self._last_line >= 30.0 or sim.step == sim.total_steps:
-                self._last_line = now
-                frac = sim.step / sim.total_steps
-                # no rate yet (the first, compiling chunk is not counted): no ETA either
-                rate = f"{steps_per_s:.0f} steps/s" if steps_per_s > 0 else "measuring steps/s"
-                eta = f"{(sim.total_steps - sim.step) / steps_per_s:.0f} s" if steps_per_s > 0 else "—"
-                print(f"t = {sim.time:.3f} s ({100 * frac:.1f} %), stage {seg_stage}, Ω = {sim.omega:.2f} 1/s, "
-                      f"{rate}, ETA {eta}", file=sys.stdout, flush=True)
+        now = time.perf_counter()
+        if now - self._last_line >= PLAIN_EVERY or sim.step == sim.total_steps:
+            self._last_line = now
+            frac = sim.step / sim.total_steps
+            # no rate yet (the first, compiling chunk is not counted): no ETA either
+            rate = f"{steps_per_s:.0f} steps/s" if steps_per_s > 0 else "measuring steps/s"
+            eta = f"{(sim.total_steps - sim.step) / steps_per_s:.0f} s" if steps_per_s > 0 else "—"
+            line = (f"t = {sim.time:.3f} s ({100 * frac:.1f} %), stage {seg_stage}, Ω = {sim.omega:.2f} 1/s, "
+                    f"{rate}, ETA {eta}")
+            if self.log is not None:
+                self.log.write(line)
+            if self._bar is None and not self.quiet:
+                print(line, file=sys.stdout, flush=True)
 
     def stop(self):
         if self._bar is not None:
@@ -73,8 +125,6 @@ class Reporter:
             self._bar = None
 
     def summary(self, run):
-        if self.quiet:
-            return
         sim = run.sim
         last = getattr(run, "last", {})
         t = Table(title=f"drumsim run {run.dir}")
@@ -94,4 +144,7 @@ class Reporter:
         ]
         for k, v in rows:
             t.add_row(k, v)
-        self.console.print(t)
+        if self.log is not None:
+            self.log.write(plain_text(t))
+        if not self.quiet:
+            self.console.print(t)

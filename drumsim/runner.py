@@ -16,6 +16,7 @@ import signal
 import sys
 import threading
 import time as wallclock
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from .config import Config, config_from_text, load_config
 from .errors import EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Interrupted, RunFailed
 from .io.rundir import RunLock, ensure_space, existing_outputs, fault, remove_leftovers, remove_outputs
 from .observables import NAMES, SHAPES, UNITS
+from .provenance import RUN_JSON, author, build_provenance, describe, new_record, run_record, utc_now
 
 CHECKPOINT = "checkpoint.h5"
 FAILED_STATE = "failed-state.h5"
@@ -70,13 +72,16 @@ class Run:
     """One run directory: a Simulation plus its writers. ``execute()`` returns normally when done,
     raises RunFailed (after writing the failing state) or Interrupted (after a checkpoint)."""
 
-    def __init__(self, cfg: Config, run_dir: Path, resume: bool, threads: int | None, progress):
+    def __init__(self, cfg: Config, run_dir: Path, resume: bool, threads: int | None, progress,
+                 source=None, source_spec: str | None = None):
         from .io.checkpoint import read_checkpoint
         from .simulation import Simulation
 
         self.cfg = cfg
         self.dir = run_dir
         self.progress = progress
+        self.log = None        # progress.RunLog, once the run directory is ours
+        self.record = None     # the run.json record (provenance.new_record)
         ck = None
         parallel = None
         if resume:
@@ -92,6 +97,11 @@ class Run:
             parallel = attrs["parallel"]
             ck = (arrays, attrs)
         self.sim = Simulation(cfg, threads=threads, parallel=parallel)
+        if source is not None:      # --from: the bodies' state of another run, settling skipped
+            from .source import check_bodies
+
+            check_bodies(source, self.sim, source_spec)
+            self.sim.start_from(source.gear, source.clock, source.full_gear, source.dt)
         self.n_segments = 0
         self.done_already = False
         if ck is not None:
@@ -115,7 +125,9 @@ class Run:
         meta = {"mass": sc.mass, "inertia": sc.inertia, "grain": sc.grain, "species": sc.species,
                 "vertices": sc.vertices, "radius": sc.radius, "config_text": self.cfg.to_toml(),
                 "drum_center": np.zeros(2), "drum_radius": sc.drum_radius, "dt": self.cfg["time.dt"],
-                "creator_version": __version__}
+                "creator_version": __version__,
+                "provenance": self.record if self.record is not None else run_record(self.dir)}
+        meta["author"], meta["author_email"] = author(self.cfg)
         obs = {name: (UNITS[name], SHAPES[name]) for name in NAMES}
         self.writer = TrajectoryWriter(self.dir, meta, obs,
                                        resume_segments=self.n_segments if self.resumed else None)
@@ -136,6 +148,10 @@ class Run:
         ensure_space(self.dir, self.writer.pending_bytes() + self.sim.gear.nbytes * 2, "a checkpoint")
         self.n_segments = self.writer.commit()
         self._write_state(self.dir / CHECKPOINT, done=done)
+        if self.cfg["output.keep_checkpoints"] > 1:
+            from .io.checkpoint import keep_checkpoint
+
+            keep_checkpoint(self.dir / CHECKPOINT, self.dir, self.sim.step, self.cfg["output.keep_checkpoints"])
 
     def _write_state(self, path, done=False, reason=""):
         from .io.checkpoint import write_checkpoint
@@ -153,8 +169,13 @@ class Run:
 
     def _flush_warnings(self):
         while self.sim.warnings:
-            msg = self.sim.warnings.pop(0)
-            print(f"warning: {msg}", file=sys.stderr)
+            self.warn(self.sim.warnings.pop(0))
+
+    def warn(self, msg):
+        """A warning: on stderr and in the log."""
+        print(f"warning: {msg}", file=sys.stderr)
+        if self.log is not None:
+            self.log.write(f"warning: {msg}")
 
     # ------------------------------------------------------------------ health
     def _check_health(self, vals=None):
@@ -303,22 +324,66 @@ def finish_consolidation(run: "Run") -> str | None:
     return None
 
 
+def _write_record(run_dir: Path, record: dict) -> None:
+    """RUN/run.json, atomically (tmp + fsync + rename + directory fsync)."""
+    _atomic_text(run_dir / RUN_JSON, json.dumps(record, indent=2) + "\n")
+    fd = os.open(run_dir, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _start_record(run: Run, resume: bool, source) -> dict:
+    """The run.json record of this invocation: a new one for a fresh run; for ``--resume`` the
+    existing one with a ``resume`` entry appended (every invocation's provenance is kept)."""
+    sim = run.sim
+    prov = build_provenance(seed=int(run.cfg["seed"]), threads=int(sim.threads), parallel=bool(sim.parallel),
+                            config_hash=_config_hash(run.cfg.to_toml()))
+    prov.update(start_step=int(sim.step), start_time=float(sim.time))
+    if not resume:
+        rec = new_record(run.dir, prov, source=source.record if source is not None else None)
+        return rec
+    rec = run_record(run.dir)
+    if rec is None:     # a run made before run.json existed, or a damaged one: start the list here
+        rec = new_record(run.dir, {**prov, "note": "run.json was missing or unreadable at this resume"})
+        rec["segments"][0]["kind"] = "resume"
+        return rec
+    rec.setdefault("segments", []).append({"kind": "resume", **prov})
+    return rec
+
+
 def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False, threads=None,
-                console=None, overwrite=False) -> int:
+                console=None, overwrite=False, source_spec: str | None = None) -> int:
     """Run a scenario into ``run_dir``; returns the exit code (0 done, 1 failed, 2 bad input,
-    75 interrupted). Messages go to stderr (errors) and to the console (progress, summary).
+    75 interrupted). Messages go to stderr (errors) and to the console (progress, summary), and
+    all of them to ``RUN/log.txt``; ``RUN/run.json`` records the provenance of every invocation.
 
     The run directory is locked for the whole run (one writer, io/rundir.RunLock); ``overwrite``
-    removes a previous run's outputs first (after the lock is taken)."""
-    from .progress import Reporter
+    removes a previous run's outputs first (after the lock is taken). ``source_spec``: ``RUN`` or
+    ``RUN:TIME`` to start from another run's state (``--from``, drumsim.source)."""
+    from .progress import LOG_NAME, Reporter, RunLog
 
     overrides = overrides or {}
     reporter = None
     lock = None
+    run = None
+    code = None
     try:
+        if source_spec is not None and resume:
+            raise InputError("--from and --resume exclude each other: a resumed run continues from its "
+                             "own checkpoint")
         cfg, run_dir = prepare(config_path, run_dir, overrides, resume, overwrite)
+        source = None
+        if source_spec is not None:
+            from .source import read_source
+
+            source = read_source(source_spec)
+            if Path(source.record["run"]) == run_dir.resolve():
+                raise InputError(f"--from {source_spec}: the source is the run directory itself; use --resume")
         reporter = Reporter(quiet=quiet, console=console)
-        run = Run(cfg, run_dir, resume, threads, reporter.update)   # reads only: nothing written yet
+        run = Run(cfg, run_dir, resume, threads, reporter.update, source=source,
+                  source_spec=source_spec)   # reads only: nothing written yet
         created = not run_dir.exists()
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
@@ -330,45 +395,102 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             if created:
                 shutil.rmtree(run_dir, ignore_errors=True)
             raise
-        if lock.took_over:
-            print(f"warning: {run_dir}: took over the lock left by {lock.took_over}, which is no longer "
-                  f"running", file=sys.stderr)
         if resume:
             remove_leftovers(run_dir)
         elif overwrite:
             remove_outputs(run_dir)
         elif existing_outputs(run_dir):      # written between prepare and the lock
             raise InputError(f"run directory {run_dir} already holds drumsim output; use --overwrite")
+        run.log = reporter.log = RunLog(run_dir / LOG_NAME)
+        if lock.took_over:
+            run.warn(f"{run_dir}: took over the lock left by {lock.took_over}, which is no longer running")
         if run.done_already:
             did = finish_consolidation(run)
             reporter.message(f"{run_dir} is already complete" + (f"; {did}" if did else ""))
-            return EXIT_OK
+            code = EXIT_OK
+            return code
+        run.record = _start_record(run, resume, source)
+        seg = run.record["segments"][-1]
+        if resume:
+            reporter.log.write(f"==== resumed ({len(run.record['segments']) - 1}. resume) at t = {run.sim.time:.6g} s, "
+                               f"step {run.sim.step} ====")
+        else:
+            reporter.log.write(f"==== run {run.record['run_id']} started ====")
+        reporter.log.write(f"{describe(seg)}; command: {' '.join(seg['command'])}; seed {seg['seed']}, "
+                           f"{seg['threads']} thread(s)")
+        if source is not None:
+            r = source.record
+            what = (f"checkpoint {r['file']} (every Gear derivative)" if r["kind"] == "checkpoint" else
+                    f"trajectory frame {r['frame']} of {r['file']} (positions and velocities)")
+            reporter.message(f"from {r['run']} at t = {r['time']:.6g} s (step {r['step']}): {what}; "
+                             f"settling skipped")
         if not resume:
             _atomic_text(run_dir / "config.toml", cfg.to_toml())
+        else:
+            from .io.checkpoint import kept_checkpoints
+
+            for step, path in kept_checkpoints(run_dir):   # later than the resumed state: not this run's
+                if step > run.sim.step:
+                    os.unlink(path)
+        _write_record(run_dir, run.record)
         run.open_writer()
         run._flush_warnings()
         reporter.start(run)
-        with _Signals() as sig:
+        with _Signals() as sig, warnings.catch_warnings():
+            shown = warnings.showwarning
+
+            def _show(message, category, filename, lineno, file=None, line=None):   # into the log too
+                if run.log is not None:
+                    run.log.write(f"warning: {category.__name__}: {message}")
+                shown(message, category, filename, lineno, file, line)
+
+            warnings.showwarning = _show
             try:
                 run.execute(sig)
             finally:
                 reporter.stop()
         reporter.summary(run)
-        return EXIT_OK
+        code = EXIT_OK
+        return code
     except OSError as exc:
         where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
-        print(f"error: writing the run failed{where}: {exc.strerror or exc}; the last checkpoint is kept",
-              file=sys.stderr)
-        return EXIT_FAILED
+        code = EXIT_FAILED
+        _report(run, f"error: writing the run failed{where}: {exc.strerror or exc}; the last checkpoint is kept")
+        return code
     except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
+        code = EXIT_INPUT
+        _report(run, f"error: {exc}")
+        return code
     except RunFailed as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+        code = EXIT_FAILED
+        _report(run, f"error: {exc}")
+        return code
     except Interrupted as exc:
-        print(f"interrupted: {exc}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        code = EXIT_INTERRUPTED
+        _report(run, f"interrupted: {exc}")
+        return code
     finally:
+        if run is not None and run.record is not None and code is not None:
+            _end_record(run, code)
+        if run is not None and run.log is not None:
+            run.log.write(f"exit {code}")
+            run.log.close()
         if lock is not None:
             lock.release()
+
+
+def _report(run, line: str) -> None:
+    """An error line: on stderr, and in the log when the run directory is ours."""
+    print(line, file=sys.stderr)
+    if run is not None and run.log is not None:
+        run.log.write(line)
+
+
+def _end_record(run: Run, code: int) -> None:
+    """Close this invocation's run.json entry: end time (UTC), step, time (s) and exit code."""
+    seg = run.record["segments"][-1]
+    seg.update(end_utc=utc_now(), end_step=int(run.sim.step), end_time=float(run.sim.time), exit=int(code))
+    try:
+        _write_record(run.dir, run.record)
+    except OSError as exc:   # a record: report it, keep the exit code of the run
+        print(f"warning: {run.dir / RUN_JSON}: not updated ({exc.strerror or exc})", file=sys.stderr)

@@ -191,6 +191,41 @@ class Simulation:
         sim.restore(arrays, int(attrs["step"]), int(attrs.get("settle_steps", -1)))
         return sim
 
+    def start_from(self, gear, clock, full_gear: bool, dt_source: float) -> None:
+        """Start this fresh simulation (step 0) from another run's state of the same bodies
+        (``drumsim run CONFIG --from RUN[:TIME]``, docs/RUNS.md), skipping settling: the schedule
+        begins with relaxing at ``schedule.omega_min`` (``schedule.relax_time``; 0 starts at the
+        first stage). Everything but the bodies' state comes from this simulation's config.
+
+        ``gear`` [6, N, 3]: the source's Gear stack (cm, rad; scaled derivatives dt^k/k! d^k/dt^k
+        at ``dt_source`` s). ``full_gear``: take every row (rescaled by (dt/dt_source)^k when the
+        steps differ, bit for bit when they do not); else only rows 0 and 1 (positions, velocities,
+        e.g. from a trajectory frame) and the higher rows start from the forces. ``clock`` [2]: the
+        ring's phase (rad), so that the wall stands where it stood; the driven wall bodies then turn
+        at this schedule's first Ω. The caller checks that the bodies are the same ones
+        (drumsim.source.check_bodies)."""
+        gear = np.asarray(gear, dtype=np.float64)
+        if self.step != 0:
+            raise RuntimeError("start_from() needs a fresh simulation (step 0)")
+        if gear.shape != self.gear.shape or np.shape(clock) != self.clock.shape:
+            raise InputError(f"the source state has gear {gear.shape} and clock {np.shape(clock)}; this "
+                             f"configuration needs {self.gear.shape} and {self.clock.shape}")
+        self.end_settling(0)
+        self.clock[:] = clock
+        rows = 6 if full_gear else 2
+        self.gear[:rows] = gear[:rows]
+        if dt_source != self.dt:
+            ratio = self.dt / dt_source
+            for k in range(1, rows):
+                self.gear[k] *= ratio ** k
+        if not full_gear:
+            self._start_gear()
+            return
+        seg = segment_at(self.schedule, self.step)
+        for d in range(len(self.driven)):
+            E._drive_body(self.gear, self.driven[d], self.drive_ref[d], self.clock[0], seg.omega, self.dt)
+        self.nb.nl_ref[:] = np.inf   # a fresh pair list for this config's skin and cells
+
     def __repr__(self) -> str:
         sc = self.scenario
         return (f"<drumsim.Simulation: {sc.n_grains} {self.cfg['grains.shape']} grains, {self.n} bodies, "

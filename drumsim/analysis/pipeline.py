@@ -436,6 +436,9 @@ def analyze_run(run_dir, figures=True, movie=None, console=None, *, xdmf=True,
     with RunData(run_dir) as run:
         analysis = RunAnalysis(threshold=threshold).compute(run)
         summary = analysis.summary()
+        from drumsim.provenance import summary_provenance
+
+        summary["provenance"] = summary_provenance(run_dir)   # what made the run and this analysis
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

@@ -330,11 +330,13 @@ def plot_theta_omega(results, fits) -> Figure:
 # ------------------------------------------------------------------------------------------
 
 
-def _save(fig: Figure, path: Path):
+def _save(fig: Figure, path: Path, run_id: str | None = None):
     from .pipeline import atomic_write_bytes
 
+    if run_id:   # small, in the bottom-right corner: which run a figure shows, once it is copied away
+        fig.text(0.998, 0.002, run_id, ha="right", va="bottom", fontsize=5.5, color="0.45")
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format="png", metadata={"Source": f"drumsim run {run_id}"} if run_id else None)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -348,9 +350,15 @@ def _extremes(results):
     return [low] if high is low else [low, high]
 
 
-def write_figures(analysis, fig_dir) -> list:
-    """Write the six figures of a computed :class:`~drumsim.analysis.pipeline.RunAnalysis`."""
+def write_figures(analysis, fig_dir, run_id: str | None = None) -> list:
+    """Write the six figures of a computed :class:`~drumsim.analysis.pipeline.RunAnalysis`, each
+    with the run id (``run_id``; None: the run's, :func:`drumsim.provenance.run_id_of`) small in
+    the bottom-right corner."""
+    from drumsim.provenance import run_id_of
+
     fig_dir = Path(fig_dir)
+    if run_id is None:
+        run_id = run_id_of(analysis.run.run_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     run, sf, res = analysis.run, analysis.surface, analysis.results
     frame = analysis.snapshot_frame()
@@ -369,6 +377,6 @@ def write_figures(analysis, fig_dir) -> list:
     }
     paths = []
     for name in FIGURE_NAMES:
-        _save(figs[name], fig_dir / name)
+        _save(figs[name], fig_dir / name, run_id)
         paths.append(fig_dir / name)
     return paths

@@ -126,3 +126,54 @@ def read_checkpoint(path):
         message = " ".join(str(e).split())
         raise InputError(f"{path}: unreadable checkpoint ({message})") from e
     return arrays, attrs
+
+
+# -- kept checkpoints (output.keep_checkpoints) ------------------------------------------------
+KEPT_DIR = "checkpoints"
+_KEPT_PREFIX = "checkpoint-"
+
+
+def kept_name(step: int) -> str:
+    """File name of the kept checkpoint of ``step`` (zero-padded: names sort as steps do)."""
+    return f"{_KEPT_PREFIX}{int(step):012d}.h5"
+
+
+def kept_checkpoints(run_dir) -> list:
+    """The kept checkpoints of a run directory, oldest first: [(step, path)] from
+    ``RUN/checkpoints/checkpoint-<step>.h5`` (``.tmp`` leftovers and other files are ignored)."""
+    d = os.path.join(os.fspath(run_dir), KEPT_DIR)
+    if not os.path.isdir(d):
+        return []
+    out = []
+    for name in os.listdir(d):
+        stem = name[len(_KEPT_PREFIX):-3] if name.startswith(_KEPT_PREFIX) and name.endswith(".h5") else ""
+        if stem.isdigit():
+            out.append((int(stem), os.path.join(d, name)))
+    return sorted(out)
+
+
+def keep_checkpoint(path, run_dir, step: int, keep: int) -> None:
+    """Keep the checkpoint just written at ``path`` as ``RUN/checkpoints/checkpoint-<step>.h5`` and
+    remove the oldest kept ones beyond ``keep``.
+
+    The kept file is a hard link to ``path`` (no second write: ``path`` is later replaced by a
+    rename, so the link keeps this content), a copy where the file system has no hard links; either
+    way it appears under its name by an atomic rename, and the directory is fsynced."""
+    d = os.path.join(os.fspath(run_dir), KEPT_DIR)
+    os.makedirs(d, exist_ok=True)
+    final = os.path.join(d, kept_name(step))
+    tmp = final + ".tmp"
+    if os.path.lexists(tmp):
+        os.unlink(tmp)
+    try:
+        os.link(path, tmp)
+    except OSError:
+        import shutil
+
+        shutil.copyfile(path, tmp)
+        _fsync_path(tmp)
+    os.replace(tmp, final)
+    kept = kept_checkpoints(run_dir)
+    for _, old in kept[:max(0, len(kept) - int(keep))]:
+        os.unlink(old)
+    _fsync_path(d)

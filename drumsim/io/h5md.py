@@ -322,7 +322,7 @@ class TrajectoryWriter:
         meta = self._meta
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
-        h5md.create_group("author").attrs["name"] = meta["author"]
+        _write_author_and_provenance(h5md, meta)
         creator = h5md.create_group("creator")
         creator.attrs["name"] = "drumsim"
         creator.attrs["version"] = meta["creator_version"]
@@ -354,6 +354,34 @@ class TrajectoryWriter:
         drum.attrs["description"] = "center [2] and radius in cm; dt, the integration time step, in s"
 
 
+def _write_author_and_provenance(h5md, meta):
+    """`/h5md/author` (name, and email when given) and `/h5md/provenance`: attribute `json`, the
+    run's record (RUN/run.json: run id, source, one provenance entry per start and resume), and the
+    latest entry's main fields as plain attributes (docs/RUNS.md)."""
+    author = h5md.create_group("author")
+    author.attrs["name"] = meta["author"]
+    if meta.get("author_email"):
+        author.attrs["email"] = str(meta["author_email"])
+    record = meta.get("provenance")
+    if not record:
+        return
+    import json
+
+    group = h5md.create_group("provenance")
+    group.attrs["json"] = json.dumps(record)
+    group.attrs["run_id"] = str(record.get("run_id", ""))
+    latest = (record.get("segments") or [{}])[-1]
+    git = latest.get("git") or {}
+    flat = {"drumsim_version": latest.get("drumsim_version"), "git_commit": git.get("commit"),
+            "git_dirty": git.get("dirty"), "host": latest.get("host"), "user": latest.get("user"),
+            "start_utc": latest.get("start_utc"), "command": " ".join(latest.get("command") or []),
+            "seed": latest.get("seed"), "threads": latest.get("threads"),
+            **{f"{k}_version": v for k, v in (latest.get("versions") or {}).items()}}
+    for key, value in flat.items():
+        if value is not None:
+            group.attrs[key] = value
+
+
 def _checked_meta(meta):
     """Copy of `meta` with arrays of the documented dtypes; raises ValueError on a missing key or
     inconsistent shapes."""
@@ -373,6 +401,8 @@ def _checked_meta(meta):
         "dt": float(meta["dt"]),
         "creator_version": str(meta["creator_version"]),
         "author": str(meta.get("author") or os.environ.get("USER") or "unknown"),
+        "author_email": str(meta.get("author_email") or ""),
+        "provenance": meta.get("provenance"),
     }
     n = len(out["mass"])
     expected = {"mass": (n,), "inertia": (n,), "grain": (n,), "species": (n,), "vertices": (n, 3, 2),
