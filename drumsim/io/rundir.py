@@ -29,7 +29,7 @@ from ..errors import InputError, RunFailed
 LOCK_NAME = ".drumsim.lock"
 # what `drumsim run` and `drumsim analyze` write in RUN/ (DESIGN §4 and docs/RELIABILITY.md)
 OUTPUTS = ("config.toml", "trajectory.h5", "checkpoint.h5", "failed-state.h5", "segments", "analysis",
-           "trajectory.xdmf", "trajectory-polygons.h5", "log.txt", "run.json")
+           "trajectory.xdmf", "trajectory-polygons.h5", "log.txt", "run.json", "checkpoints")
 # room kept free beyond a write's own size (bytes): HDF5 metadata, the directory, other writers
 SPACE_MARGIN = 1 << 20
 
@@ -56,10 +56,10 @@ def remove_outputs(run_dir: Path) -> None:
 
 
 def remove_leftovers(run_dir: Path) -> list[str]:
-    """Remove the ``.tmp`` files of the run directory and of its segments (a kill's leftovers);
-    returns their names."""
+    """Remove the ``.tmp`` files of the run directory, of its segments and of its kept checkpoints
+    (a kill's leftovers); returns their names."""
     gone = []
-    for d in (run_dir, run_dir / "segments"):
+    for d in (run_dir, run_dir / "segments", run_dir / "checkpoints"):
         if d.is_dir():
             for p in d.iterdir():
                 if p.name.endswith(".tmp") and p.is_file():
