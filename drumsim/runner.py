@@ -126,7 +126,9 @@ class Run:
                 "vertices": sc.vertices, "radius": sc.radius, "config_text": self.cfg.to_toml(),
                 "drum_center": np.zeros(2), "drum_radius": sc.drum_radius, "dt": self.cfg["time.dt"],
                 "creator_version": __version__,
-                "provenance": self.record if self.record is not None else run_record(self.dir)}
+                # a copy: the record goes on changing (the end of this invocation) after the writer has it
+                "provenance": json.loads(json.dumps(self.record)) if self.record is not None
+                else run_record(self.dir)}
         meta["author"], meta["author_email"] = author(self.cfg)
         obs = {name: (UNITS[name], SHAPES[name]) for name in NAMES}
         self.writer = TrajectoryWriter(self.dir, meta, obs,
@@ -402,9 +404,11 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         elif existing_outputs(run_dir):      # written between prepare and the lock
             raise InputError(f"run directory {run_dir} already holds drumsim output; use --overwrite")
         run.log = reporter.log = RunLog(run_dir / LOG_NAME)
-        if lock.took_over:
-            run.warn(f"{run_dir}: took over the lock left by {lock.took_over}, which is no longer running")
+        took_over = (f"{run_dir}: took over the lock left by {lock.took_over}, which is no longer running"
+                     if lock.took_over else None)
         if run.done_already:
+            if took_over:
+                run.warn(took_over)
             did = finish_consolidation(run)
             reporter.message(f"{run_dir} is already complete" + (f"; {did}" if did else ""))
             code = EXIT_OK
@@ -418,6 +422,8 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             reporter.log.write(f"==== run {run.record['run_id']} started ====")
         reporter.log.write(f"{describe(seg)}; command: {' '.join(seg['command'])}; seed {seg['seed']}, "
                            f"{seg['threads']} thread(s)")
+        if took_over:
+            run.warn(took_over)
         if source is not None:
             r = source.record
             what = (f"checkpoint {r['file']} (every Gear derivative)" if r["kind"] == "checkpoint" else

@@ -238,9 +238,13 @@ def test_resume_removes_leftovers(tmp_path):
     (run / "trajectory.h5.tmp").write_bytes(b"partial")
     (run / "segments" / "seg-000999.h5.tmp").write_bytes(b"partial")
     (run / "segments" / "seg-000999.h5").write_bytes(b"orphan")
+    # kept checkpoints (output.keep_checkpoints): a partial one, and one later than the resumed state
+    (run / "checkpoints").mkdir(exist_ok=True)
+    (run / "checkpoints" / "checkpoint-000000999000.h5.tmp").write_bytes(b"partial")
+    (run / "checkpoints" / "checkpoint-000999999000.h5").write_bytes((run / "checkpoint.h5").read_bytes())
     r = run_cli("run", "-o", run, "--resume", "--quiet")
     assert r.returncode == 0, r.stderr
-    assert not list(run.glob("*.tmp"))
+    assert not list(run.glob("*.tmp")) and not list(run.glob("checkpoints/*"))
     assert not (run / "segments").exists()        # consolidated: no segment, orphan or partial, is left
 
 

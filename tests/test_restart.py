@@ -79,7 +79,8 @@ def test_api_restore_rejects_a_foreign_checkpoint():
 # ------------------------------------------------------------------------------------------ CLI
 # tiny: settle 1000 + relax 1000 + 3 stages; checkpoints every 1000 steps. The parallel build is
 # slower per step for so few bodies, so it runs a shorter schedule.
-SCHEDULE = {1: (set_args({**TINY_SCHEDULE, "schedule.stage_time": 0.16}), 26000, 4000),
+# The one-thread runs also keep their last 3 checkpoints (output.keep_checkpoints): those must match too.
+SCHEDULE = {1: (set_args({**TINY_SCHEDULE, "schedule.stage_time": 0.16, "output.keep_checkpoints": 3}), 26000, 4000),
             2: (set_args({**TINY_SCHEDULE, "schedule.stage_time": 0.04}), 8000, 3000)}
 
 
@@ -169,6 +170,34 @@ def compare_runs(a, b, total):
     steps = da["particles/bodies/position/step"]
     assert np.all(np.diff(steps) > 0) and steps[-1] == total and n_frames == len(steps)
     assert (a / "config.toml").read_bytes() == (b / "config.toml").read_bytes()
+    from drumsim.io.checkpoint import kept_checkpoints
+
+    ka, kb = kept_checkpoints(a), kept_checkpoints(b)
+    assert [s for s, _ in ka] == [s for s, _ in kb]
+    for (_, pa), (_, pb) in zip(ka, kb):
+        with h5py.File(pa, "r") as fa, h5py.File(pb, "r") as fb:
+            for k in fa.keys():
+                assert_bitwise(fa[k][...], fb[k][...], f"kept {pa.name} {k}")
+
+
+def assert_resume_recorded(run, stopped, killed):
+    """run.json keeps the provenance of both invocations, log.txt both logs with a resume marker,
+    and the trajectory's /h5md/provenance carries the same record."""
+    import json
+
+    rec = json.loads((run / "run.json").read_text())
+    assert [s["kind"] for s in rec["segments"]] == ["start", "resume"]
+    first, second = rec["segments"]
+    assert second["start_step"] == stopped and second["exit"] == 0 and second["end_step"] > stopped
+    assert ("exit" not in first) if killed else (first["exit"] == 75 and first["end_step"] == stopped)
+    assert first["pid"] != second["pid"]
+    log = (run / "log.txt").read_text()
+    assert log.count(" started ====") == 1 and log.count(" resumed ") == 1
+    assert log.index(" started ====") < log.index(" resumed ")
+    assert ("interrupted: SIGTERM" in log) != killed
+    with h5py.File(run / "trajectory.h5", "r") as f:
+        assert json.loads(f["h5md/provenance"].attrs["json"]) == {**rec, "segments": [
+            first, {k: v for k, v in second.items() if k not in ("end_utc", "end_step", "end_time", "exit")}]}
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -176,6 +205,7 @@ def test_cli_sigterm_and_resume_is_bitwise(tmp_path, threads):
     a = straight(tmp_path, threads)
     b, stopped = interrupted(tmp_path, threads, signal.SIGTERM)
     compare_runs(a, b, SCHEDULE[threads][1])
+    assert_resume_recorded(b, stopped, killed=False)
 
 
 def test_cli_kill9_and_resume_is_bitwise(tmp_path):
@@ -185,3 +215,4 @@ def test_cli_kill9_and_resume_is_bitwise(tmp_path):
     b, stopped = interrupted(tmp_path, 1, signal.SIGKILL, min_step=6000)
     assert stopped % 1000 == 0
     compare_runs(a, b, SCHEDULE[1][1])
+    assert_resume_recorded(b, stopped, killed=True)
