@@ -54,15 +54,35 @@ class _NeighbourBuffers:
 
 
 class Simulation:
-    """A drum, its grains and wall, and their Gear state.
+    """A drum, its grains and wall, and their Gear state; the engine of ``drumsim run`` without
+    files (CGS units: cm, s, g per cm of depth, dyn, erg).
+
+    Make one with :meth:`from_config` (a TOML scenario and ``--set``-style overrides) or
+    :meth:`from_run` (the last checkpoint of a run directory), then::
+
+        sim.run(steps=1000)          # or sim.run(until=2.5): to the simulated time 2.5 s
+        sim.time, sim.step, sim.omega, sim.drum_angle
+        sim.state.position           # [N, 2] cm (a copy)
+        force, torque = sim.forces() # [N, 2] dyn, [N] dyn·cm
+        values, rmax = sim.measure() # the observables of the trajectory (docs/ARCHITECTURE.md)
 
     Bodies (``sim.bodies``): mass [N] g, inertia [N] g·cm², grain [N] (−1 wall), species [N],
     vertices [N, 3, 2] cm, radius [N] cm. State (``sim.state``): position [N, 2] cm, angle [N] rad,
     velocity [N, 2] cm/s, angular_velocity [N] rad/s (copies).
+
+    The Ω schedule (``sim.schedule``: settle, relax, then the stages) ends after
+    ``sim.total_steps`` steps. ``run`` may go past that end: Ω then holds the last stage's value
+    (the drum keeps turning, samples say the last stage), as a longer last stage would. The
+    runner (``drumsim run``) stops at the end.
     """
 
     def __init__(self, cfg: Config, threads: int | None = None, check_stability: bool = True,
                  parallel: bool | None = None):
+        """Build the scenario of a validated ``cfg`` (placed grains at rest, step 0). ``threads``:
+        Numba threads (None: ``run.threads``); ``parallel``: force the parallel (True) or the
+        one-thread (False) kernels, whose force sums differ in round-off; ``check_stability``:
+        refuse (InputError) a time step beyond the stability limit or a bed that would be
+        squashed (``run.max_bed_strain``)."""
         self.cfg = cfg
         self.rng = np.random.default_rng(cfg["seed"])
         self.scenario = sc = build(cfg, self.rng)
@@ -172,9 +192,12 @@ class Simulation:
 
     @classmethod
     def from_run(cls, run_dir, threads: int | None = None) -> "Simulation":
-        """The state of a run directory's last checkpoint, to inspect it or to go on in a notebook
-        (``sim.run(...)`` writes nothing into the run). The checkpoint is validated first, as a
-        ``--resume`` validates it; the thread path the run used is kept."""
+        """The state of a run directory's last checkpoint (``RUN/checkpoint.h5``, with its
+        config.toml), to inspect it or to go on in a notebook: ``sim.run(...)`` continues exactly as
+        ``drumsim run --resume`` would, and writes nothing into the run. The checkpoint is validated
+        first, as a ``--resume`` validates it (InputError, one line); the thread path the run used
+        is kept. A finished run's checkpoint is at the end of its schedule: running on holds Ω at
+        the last stage's value (see :meth:`run`)."""
         from pathlib import Path
 
         from .io.checkpoint import read_checkpoint
@@ -194,7 +217,7 @@ class Simulation:
     def start_from(self, gear, clock, full_gear: bool, dt_source: float) -> None:
         """Start this fresh simulation (step 0) from another run's state of the same bodies
         (``drumsim run CONFIG --from RUN[:TIME]``, docs/RUNS.md), skipping settling: the schedule
-        begins with relaxing at ``schedule.omega_min`` (``schedule.relax_time``; 0 starts at the
+        begins with relaxing at the first stage's Ω (``schedule.relax_time``; 0 starts at the
         first stage). Everything but the bodies' state comes from this simulation's config.
 
         ``gear`` [6, N, 3]: the source's Gear stack (cm, rad; scaled derivatives dt^k/k! d^k/dt^k
@@ -227,6 +250,7 @@ class Simulation:
         self.nb.nl_ref[:] = np.inf   # a fresh pair list for this config's skin and cells
 
     def __repr__(self) -> str:
+        """One line: grains, bodies, drum diameter (cm), time of the schedule (s), Ω (1/s), δt (s)."""
         sc = self.scenario
         return (f"<drumsim.Simulation: {sc.n_grains} {self.cfg['grains.shape']} grains, {self.n} bodies, "
                 f"D = {2 * sc.drum_radius:g} cm, t = {self.time:.4g} of {self.total_steps * self.dt:.4g} s, "
@@ -248,30 +272,41 @@ class Simulation:
     # ---------------------------------------------------------------- API
     @property
     def bodies(self):
+        """The bodies' constants: mass [N] g and inertia [N] g·cm² (areal: per cm of depth), grain
+        [N] (grain index, −1 wall), species [N] (0 triangle, 1 disk, 2 free wall, 3 driven wall),
+        vertices [N, 3, 2] cm (body frame, about the centroid), radius [N] cm, size [N] cm."""
         sc = self.scenario
         return SimpleNamespace(mass=sc.mass, inertia=sc.inertia, grain=sc.grain, species=sc.species,
                                vertices=sc.vertices, radius=sc.radius, size=sc.size)
 
     @property
     def state(self):
+        """The bodies' state now (copies): position [N, 2] cm, angle [N] rad, velocity [N, 2] cm/s,
+        angular_velocity [N] rad/s. Change it with :meth:`set_state`."""
         inv = 1.0 / self.dt
         return SimpleNamespace(position=self.gear[0, :, :2].copy(), angle=self.gear[0, :, 2].copy(),
                                velocity=self.gear[1, :, :2] * inv, angular_velocity=self.gear[1, :, 2] * inv)
 
     @property
     def time(self) -> float:
+        """Simulated time, s (``step × dt``)."""
         return self.step * self.dt
 
     @property
     def drum_angle(self) -> float:
+        """Angle the drum has turned so far, rad (∫Ω dt; clockwise positive)."""
         return float(self.clock[0])
 
     @property
     def omega(self) -> float:
+        """Ω of the next step, 1/s (clockwise positive): the current schedule segment's, the last
+        stage's past the end of the schedule."""
         return segment_at(self.schedule, self.step).omega
 
     @property
     def total_steps(self) -> int:
+        """Steps of the whole schedule (the end of the last stage; ``× dt`` for seconds). Settling
+        that ends early, when the bed is at rest, shortens it."""
         return total_steps(self.schedule)
 
     def set_state(self, position=None, angle=None, velocity=None, angular_velocity=None):
@@ -401,15 +436,24 @@ class Simulation:
         self.step += nsteps
 
     def run(self, steps: int | None = None, until: float | None = None) -> None:
-        """Advance ``steps`` steps, or to the simulated time ``until`` (s), along the schedule (Ω
-        changes at stage boundaries); no files. Past the schedule's end Ω holds its last value.
+        """Advance ``steps`` steps (>= 0), or to the simulated time ``until`` (s, rounded to a
+        whole step; not before :attr:`time`), along the schedule (Ω changes at stage boundaries);
+        writes no file. Past the schedule's end (:attr:`total_steps`) Ω holds the last stage's
+        value: the drum goes on turning at it.
 
         Every HEALTH_EVERY s of simulated time (and at the end) the state is checked as a run's
         is: NaN, a grain outside the drum or faster than any flow in it can make it raise
-        ``drumsim.BlowUp``, and the simulation keeps the failing state for inspection."""
+        ``drumsim.BlowUp``, and the simulation keeps the failing state for inspection. ``steps``
+        and ``until`` together, neither, a negative ``steps`` or an ``until`` in the past raise
+        ValueError."""
         if (steps is None) == (until is None):
-            raise ValueError("run() takes steps or until, not both")
+            raise ValueError("run() takes steps or until (s), exactly one of them")
+        if steps is not None and int(steps) < 0:
+            raise ValueError(f"run(steps={steps}): steps must be >= 0")
         end = self.step + int(steps) if steps is not None else int(round(until / self.dt))
+        if end < self.step:
+            raise ValueError(f"run(until={until}): the simulation is already at t = {self.time:.6g} s "
+                             f"(step {self.step}); until must not be earlier")
         every = max(1, int(round(HEALTH_EVERY / self.dt)))
         while self.step < end:
             seg = segment_at(self.schedule, self.step)
@@ -473,6 +517,9 @@ class Simulation:
 
     # ---------------------------------------------------------------- checkpoint support
     def checkpoint_arrays(self) -> dict:
+        """The arrays a checkpoint stores (live views, not copies): gear [6, N, 3] (cm, rad; the
+        Gear stack of scaled derivatives dt^k/k! d^k/dt^k), clock [2] (rad), nl_ref [N, 2] cm and
+        nl_int [4] (the pair list's build positions and counters). See :meth:`restore`."""
         return {"gear": self.gear, "clock": self.clock, "nl_ref": self.nb.nl_ref,
                 "nl_int": self.nb.nl_int}
 

@@ -213,3 +213,11 @@ def test_kernels_cached_reads_the_numba_cache(tmp_path, monkeypatch):
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "k.nbi").write_bytes(b"")
     assert kernels_cached() is True
+
+
+def test_run_from_is_an_option_and_excludes_resume(tmp_path):
+    r = run_cli("run", "--help")
+    assert r.returncode == 0 and "--from RUN[:TIME]" in r.stdout
+    r = run_cli("run", "-o", tmp_path / "x", "--resume", "--from", tmp_path)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--from and --resume exclude each other" in r.stderr and not (tmp_path / "x").exists()

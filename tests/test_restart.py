@@ -177,7 +177,7 @@ def compare_runs(a, b, total):
     for (_, pa), (_, pb) in zip(ka, kb):
         with h5py.File(pa, "r") as fa, h5py.File(pb, "r") as fb:
             for k in fa.keys():
-                assert_bitwise(fa[k][...], fb[k][...], f"kept {pa.name} {k}")
+                assert_bitwise(fa[k][...], fb[k][...], f"kept {os.path.basename(pa)} {k}")
 
 
 def assert_resume_recorded(run, stopped, killed):
@@ -216,3 +216,69 @@ def test_cli_kill9_and_resume_is_bitwise(tmp_path):
     assert stopped % 1000 == 0
     compare_runs(a, b, SCHEDULE[1][1])
     assert_resume_recorded(b, stopped, killed=True)
+
+
+# ------------------------------------------------------------------------------------------ API
+def test_from_run_inspects_and_continues_a_run(tmp_path):
+    """Simulation.from_run(RUN) holds the run's last state bit for bit and continues as the same
+    simulation run straight through would; past the end of the schedule Ω holds the last stage's
+    value and the drum keeps turning at it."""
+    import math
+
+    from drumsim.runner import execute_run
+
+    run = tmp_path / "run"
+    assert execute_run(TINY, run, dict(TINY_SCHEDULE), quiet=True, threads=1) == 0
+    sim = Simulation.from_run(run)
+    total = sim.total_steps
+    assert sim.step == total == 5000 and sim.threads == 1 and not sim.parallel
+    with h5py.File(run / "trajectory.h5", "r") as f:
+        last = f["particles/bodies/position/value"][-1]
+        assert int(f["particles/bodies/position/step"][-1]) == total
+    assert_bitwise(sim.state.position, last, "position")
+    straight = Simulation.from_config(TINY, overrides=TINY_SCHEDULE, threads=1)
+    straight.run(until=total * straight.dt)
+    assert straight.step == total
+    for k, v in straight.checkpoint_arrays().items():
+        assert_bitwise(sim.checkpoint_arrays()[k], v, k)
+    last_omega = sim.schedule[-1].omega
+    angle = sim.drum_angle
+    sim.run(steps=500)
+    straight.run(steps=500)
+    assert sim.step == total + 500
+    assert_bitwise(sim.gear, straight.gear, "gear past the end")
+    assert sim.omega == last_omega == 0.5
+    assert math.isclose(sim.drum_angle - angle, last_omega * 500 * sim.dt, rel_tol=1e-9)
+    assert sim.measure()[0]["stage"] == sim.schedule[-1].stage
+
+
+def test_run_refuses_what_it_cannot_do():
+    sim = Simulation.from_config(TINY, overrides=TINY_SCHEDULE, threads=1)
+    sim.run(steps=10)
+    for kwargs, words in (({}, "exactly one"), ({"steps": 1, "until": 1.0}, "exactly one"),
+                          ({"steps": -1}, ">= 0"), ({"until": 0.0}, "already at t")):
+        with pytest.raises(ValueError, match=words):
+            sim.run(**kwargs)
+    assert sim.step == 10
+    sim.run(until=sim.time)      # now is allowed: nothing to do
+    assert sim.step == 10
+
+
+def test_the_api_is_documented_with_units():
+    import inspect
+    import pydoc
+
+    import drumsim
+
+    assert "Simulation" in dir(drumsim)
+    cls = drumsim.Simulation
+    public = [n for n in vars(cls) if not n.startswith("_")]
+    assert {"from_config", "from_run", "run", "state", "bodies", "forces", "start_from"} <= set(public)
+    missing = [n for n in public if not inspect.getdoc(getattr(cls, n))]
+    assert missing == []
+    units = {"time": " s", "drum_angle": "rad", "omega": "1/s", "state": "cm/s", "bodies": "g·cm²",
+             "forces": "dyn", "run": "(s", "set_state": "rad/s", "speed_limit": "cm/s", "start_from": "cm"}
+    for name, unit in units.items():
+        assert unit in inspect.getdoc(getattr(cls, name)), name
+    text = pydoc.render_doc(cls, renderer=pydoc.plaintext)
+    assert "holds the last stage" in text and "from_run" in text and "until" in text
