@@ -450,7 +450,10 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
                     run.log.write(f"warning: {category.__name__}: {message}")
                 shown(message, category, filename, lineno, file, line)
 
-            warnings.showwarning = _show
+            # the warnings module is process-wide: only the main thread hooks it (sweep workers
+            # running points in threads would restore each other's hooks)
+            if threading.current_thread() is threading.main_thread():
+                warnings.showwarning = _show
             try:
                 run.execute(sig)
             finally:

@@ -64,7 +64,7 @@ def _bodies_of_trajectory(path: Path, where: str) -> dict:
         raise InputError(f"{where}: {path} is missing or not a drumsim trajectory ({exc})") from None
 
 
-def _read_frame(path: Path, t: float, frame_interval: float, where: str):
+def _read_frame(path: Path, t: float, frame_interval: float, where: str, kept: str = ""):
     """The frame of ``path`` nearest ``t`` (s): (index, step, time, position, angle, velocity,
     angular_velocity, drum angle at that step)."""
     import h5py
@@ -79,7 +79,7 @@ def _read_frame(path: Path, t: float, frame_interval: float, where: str):
             k = int(np.argmin(np.abs(times - t)))
             if abs(times[k] - t) > 0.5 * frame_interval + 1e-12:
                 raise InputError(f"{where}: t = {t:g} s is outside the trajectory (frames at {times[0]:g} … "
-                                 f"{times[-1]:g} s every {frame_interval:g} s)")
+                                 f"{times[-1]:g} s every {frame_interval:g} s{kept})")
             arrays = [b[name]["value"][k] for name in ("position", "angle", "velocity", "angular_velocity")]
             s_step = f["observables/drum_angle/step"][...]
             s_val = f["observables/drum_angle/value"][...]
@@ -140,8 +140,9 @@ def read_source(spec: str) -> SourceState:
             raise InputError(f"{where}: {ck_path} belongs to another configuration than {run_dir / 'config.toml'}")
         record.update(kind="checkpoint", file=str(ck_path.resolve()), step=step, time=step * dt)
         return SourceState(np.array(gear), np.array(clock), True, dt, record, bodies)
-    k, step, time, pos, ang, vel, om, phase = _read_frame(run_dir / "trajectory.h5", t,
-                                                          cfg["output.frame_interval"], where)
+    kept = ", ".join(f"{s * dt:g}" for s, _ in kept_checkpoints(run_dir))
+    k, step, time, pos, ang, vel, om, phase = _read_frame(run_dir / "trajectory.h5", t, cfg["output.frame_interval"],
+                                                          where, f"; kept checkpoints at {kept} s" if kept else "")
     for name, a in (("position", pos), ("angle", ang), ("velocity", vel), ("angular_velocity", om)):
         if not np.all(np.isfinite(a)):
             raise InputError(f"{where}: frame {k} ({name}) holds NaN or infinity")

@@ -144,7 +144,7 @@ def test_from_a_time_outside_the_trajectory_is_exit_2(source, tmp_path):
     ("{src}:-1", ["TIME", ">= 0"]),
 ], ids=["missing", "not-a-number", "negative"])
 def test_from_bad_specs_are_one_line(source, tmp_path, capsys, spec, words):
-    run, code = new_run(tmp_path, spec.format(tmp=tmp_path, src=source))
+    _, code = new_run(tmp_path, spec.format(tmp=tmp_path, src=source))
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and all(w in err for w in words), err
 
