@@ -121,6 +121,8 @@ SCHEMA: dict[str, Any] = {
         # 1 by default: on the 2-core machine this project is measured on, the parallel path is
         # slower than the serial one (README, "Speed")
         "threads": Key(1, "int", lo=0, hi=1024, doc="Numba threads (1: the serial path); 0 = all cores"),
+        "from": Key("", "str", doc="RUN or RUN:TIME: start from that run's state, as drumsim run --from "
+                                   "(a path relative to the working directory; docs/RUNS.md); \"\" = no"),
         "skin": Key(0.2, "float", positive=True, hi=2.0, doc="Verlet skin over size_min"),
         "max_overlap": Key(0.5, "float", positive=True, doc="overlap depth / size that counts as a blow-up"),
         "max_bed_strain": Key(0.2, "float", positive=True,

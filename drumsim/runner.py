@@ -376,6 +376,11 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             raise InputError("--from and --resume exclude each other: a resumed run continues from its "
                              "own checkpoint")
         cfg, run_dir = prepare(config_path, run_dir, overrides, resume, overwrite)
+        if not resume and cfg["run.from"]:      # the config's equivalent of --from
+            if source_spec is not None and source_spec != cfg["run.from"]:
+                raise InputError(f"--from {source_spec} and config key 'run.from' = {cfg['run.from']!r} "
+                                 f"disagree; give one of them")
+            source_spec = cfg["run.from"]
         source = None
         if source_spec is not None:
             from .source import read_source

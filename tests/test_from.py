@@ -152,3 +152,12 @@ def test_from_bad_specs_are_one_line(source, tmp_path, capsys, spec, words):
 def test_from_and_resume_exclude_each_other(source, tmp_path, capsys):
     code = execute_run(None, source, {}, resume=True, quiet=True, source_spec=str(source))
     assert code == 2 and "--from and --resume" in capsys.readouterr().err
+
+
+def test_the_config_key_run_from_is_the_same_as_the_option(source, tmp_path, capsys):
+    run, code = new_run(tmp_path, None, **{"run.from": f"{source}:0.09"})
+    assert code == 0
+    rec = json.loads((run / "run.json").read_text())["source"]
+    assert rec["kind"] == "checkpoint" and rec["step"] == 4500
+    _, code = new_run(tmp_path, str(source), name="both", **{"run.from": f"{source}:0.09"})
+    assert code == 2 and "disagree" in capsys.readouterr().err
