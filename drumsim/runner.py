@@ -8,6 +8,7 @@ checkpoint ends bit-identical to one that never stopped.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -447,17 +448,18 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         run.open_writer()
         run._flush_warnings()
         reporter.start(run)
-        with _Signals() as sig, warnings.catch_warnings():
+        # Python warnings into the log too; the warnings module is process-wide, so only the main
+        # thread hooks it (sweep workers running points in threads would restore each other's hooks)
+        main = threading.current_thread() is threading.main_thread()
+        with _Signals() as sig, (warnings.catch_warnings() if main else contextlib.nullcontext()):
             shown = warnings.showwarning
 
-            def _show(message, category, filename, lineno, file=None, line=None):   # into the log too
+            def _show(message, category, filename, lineno, file=None, line=None):
                 if run.log is not None:
                     run.log.write(f"warning: {category.__name__}: {message}")
                 shown(message, category, filename, lineno, file, line)
 
-            # the warnings module is process-wide: only the main thread hooks it (sweep workers
-            # running points in threads would restore each other's hooks)
-            if threading.current_thread() is threading.main_thread():
+            if main:
                 warnings.showwarning = _show
             try:
                 run.execute(sig)

@@ -191,3 +191,23 @@ def _capture_atomic_write(monkeypatch):
             real(path, data)
 
     monkeypatch.setattr(pipeline, "atomic_write_bytes", write)
+
+
+def test_python_warnings_during_a_run_go_to_the_log(tmp_path, monkeypatch):
+    import warnings
+
+    from drumsim import runner
+
+    real = runner.Run._flush_warnings
+
+    def flush(self):            # a library warning in the middle of the run loop
+        warnings.warn("a library complains", RuntimeWarning, stacklevel=1)
+        real(self)
+
+    monkeypatch.setattr(runner.Run, "_flush_warnings", flush)
+    over = {**TINY_SCHEDULE, "schedule.stage_time": 0.002}
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert runner.execute_run(TINY, tmp_path / "r", over, quiet=True, threads=1) == 0
+    log = (tmp_path / "r" / "log.txt").read_text()
+    assert "warning: RuntimeWarning: a library complains" in log
