@@ -161,3 +161,16 @@ def test_the_config_key_run_from_is_the_same_as_the_option(source, tmp_path, cap
     assert rec["kind"] == "checkpoint" and rec["step"] == 4500
     _, code = new_run(tmp_path, str(source), name="both", **{"run.from": f"{source}:0.09"})
     assert code == 2 and "disagree" in capsys.readouterr().err
+
+
+def test_from_with_another_time_step_rescales_the_gear_derivatives(source, tmp_path):
+    """Gear row k holds dt^k/k! d^k/dt^k: half the step scales it by 2^-k (exact in binary)."""
+    run, code = new_run(tmp_path, str(source), **{"time.dt": 1e-5})
+    assert code == 0
+    src, _ = read_checkpoint(source / "checkpoint.h5")
+    mine, attrs = read_checkpoint(kept_checkpoints(run)[0][1])
+    assert attrs["step"] == 0
+    with h5py.File(source / "trajectory.h5", "r") as f:
+        grains = np.flatnonzero(f["particles/bodies/grain"][...] >= 0)
+    for k in range(6):
+        assert np.array_equal(mine["gear"][k, grains], src["gear"][k, grains] * 0.5 ** k), k
