@@ -131,11 +131,21 @@ SCHEMA: dict[str, Any] = {
         "contacts": Key(False, "bool", unit="-",
                         doc="per frame, every contact's bodies, force (dyn) and point (cm) in trajectory.h5 "
                             "/contacts (docs/RUNDIR.md); squares only"),
+        "keep_checkpoints": Key(1, "int", lo=1, hi=100000, unit="1",
+                                doc="checkpoints kept: 1 = checkpoint.h5 only; K > 1 also keeps the last K "
+                                    "in checkpoints/ (for --from RUN:TIME, docs/RUNS.md)"),
+        "author": Key("", "str", unit="-",
+                      doc="name in the trajectory's /h5md/author; \"\" = $DRUMSIM_AUTHOR, else the user"),
+        "author_email": Key("", "str", unit="-",
+                            doc="email in /h5md/author; \"\" = $DRUMSIM_AUTHOR_EMAIL, else none"),
     },
     "run": {
         # 1 by default: on the 2-core machine this project is measured on, the parallel path is
         # slower than the serial one (docs/PERFORMANCE.md)
         "threads": Key(1, "int", lo=0, hi=1024, unit="1", doc="Numba threads (1: the serial path); 0 = all cores"),
+        "from": Key("", "str", unit="-",
+                    doc="RUN or RUN:TIME: start from that run's state, as drumsim run --from "
+                        "(a path relative to the working directory; docs/RUNS.md); \"\" = no"),
         "skin": Key(0.2, "float", positive=True, hi=2.0, unit="1",
                     doc="Verlet skin of the pair list, as a fraction of grains.size_min"),
         "max_overlap": Key(0.5, "float", positive=True, unit="1",

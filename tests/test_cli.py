@@ -278,3 +278,11 @@ def test_config_of_a_file_prints_the_resolved_config_without_running(tmp_path):
 ], ids=["unknown-key", "out-of-range", "format-with-config", "bad-format"])
 def test_config_errors_are_one_line(args, words):
     assert_input_error(run_cli(*args), *words)
+
+
+def test_run_from_is_an_option_and_excludes_resume(tmp_path):
+    r = run_cli("run", "--help")
+    assert r.returncode == 0 and "--from RUN[:TIME]" in r.stdout
+    r = run_cli("run", "-o", tmp_path / "x", "--resume", "--from", tmp_path)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--from and --resume exclude each other" in r.stderr and not (tmp_path / "x").exists()

@@ -55,6 +55,8 @@ def _scalar_summary(summary: dict | None, prefix: str = "") -> dict[str, Any]:
         return out
     for k, v in summary.items():
         key = f"{prefix}{k}"
+        if not prefix and k in ("provenance", "units"):
+            continue        # per-run records and the units block, not results (summary.meta.json)
         if isinstance(v, dict):
             out.update(_scalar_summary(v, key + "."))
         elif v is None or isinstance(v, (bool, int, float, str)):
