@@ -28,7 +28,8 @@ from .models import MAX_GRAINS, names as model_names
 @dataclass(frozen=True)
 class Key:
     """One config key: its default, type and allowed values, and for ``drumsim config`` and
-    docs/CONFIG.md its unit (CGS; "1" dimensionless, "-" not a quantity) and a one-line doc."""
+    docs/CONFIG.md its unit (CGS, in the H5MD units grammar that every file drumsim writes uses:
+    "cm s-1", "g cm-2"; "1" dimensionless, "-" not a quantity) and a one-line doc."""
     default: Any
     kind: str                 # "int" | "float" | "str" | "bool" | "float_auto" | "int_auto" (or "auto")
     lo: float | None = None   # inclusive lower bound
@@ -57,11 +58,11 @@ SCHEMA: dict[str, Any] = {
                                  "for this drum (squares: the paper's pitch, 56 in D = 4 cm; disks: touching, 80); "
                                  "resolved in config.toml"),
         "wall_size": Key(0.15, "float", positive=True, unit="cm", doc="side of a wall element's square"),
-        "wall_density": Key(0.0, "float", lo=0.0, unit="g/cm²",
+        "wall_density": Key(0.0, "float", lo=0.0, unit="g cm-2",
                             doc="areal density of the wall elements; 0 = same as grains.density"),
         "wall_per_link": Key(40, "int", lo=1, hi=1000, unit="1",
                              doc="beams joining a wall element's two triangles (the bed's load bends them)"),
-        "gravity": Key(981.0, "float", positive=True, unit="cm/s²", doc="gravitational acceleration (along −y)"),
+        "gravity": Key(981.0, "float", positive=True, unit="cm s-2", doc="gravitational acceleration (along −y)"),
     },
     "grains": {
         "shape": Key("squares", "str", choices=model_names(), unit="-",
@@ -70,32 +71,32 @@ SCHEMA: dict[str, Any] = {
         "n_grains": Key(0, "int", lo=0, hi=MAX_GRAINS, unit="1", doc="number of grains; 0 = from fill"),
         "size_min": Key(0.1, "float", positive=True, unit="cm", doc="smallest grain size (uniform in [min, max])"),
         "size_max": Key(0.2, "float", positive=True, unit="cm", doc="largest grain size"),
-        "density": Key(DEFAULT_DENSITY, "float", positive=True, unit="g/cm²",
+        "density": Key(DEFAULT_DENSITY, "float", positive=True, unit="g cm-2",
                        doc="areal density; the default keeps the grains' shape (docs/FIDELITY.md)"),
         "packing": Key(0.82, "float", lo=0.3, hi=0.95, unit="1", doc="settled solid fraction used to turn fill into N"),
         "tilt": Key(0.05, "float", lo=0.0, hi=0.5, unit="rad", doc="largest random tilt at placement"),
     },
     "beams": {
-        "E": Key(1e5, "float", positive=True, unit="g/s²", doc="Young's modulus of the beams (paper Eqs. 8-19)"),
-        "I": Key(1e-4, "float", positive=True, unit="cm³", doc="moment of inertia of the beams' cross-section"),
-        "gamma": Key(5.0, "float", lo=0.0, unit="g/s", doc="damping of the beams"),
+        "E": Key(1e5, "float", positive=True, unit="g s-2", doc="Young's modulus of the beams (paper Eqs. 8-19)"),
+        "I": Key(1e-4, "float", positive=True, unit="cm3", doc="moment of inertia of the beams' cross-section"),
+        "gamma": Key(5.0, "float", lo=0.0, unit="g s-1", doc="damping of the beams"),
         "per_link": Key(2, "int", lo=1, hi=16, unit="1", doc="beams per link between two triangles of a grain"),
         "form": Key("paper", "str", choices=("paper", "consistent"), unit="-",
                     doc="beam forces as printed in the paper, or the energy-consistent form (docs/MODELS.md)"),
     },
     "contact": {
-        "Y": Key(2e7, "float", positive=True, unit="g/(cm·s²)",
+        "Y": Key(2e7, "float", positive=True, unit="g cm-1 s-2",
                  doc="triangle repulsion per overlap area (paper Eq. 20)"),
     },
     "disks": {
-        "Y": Key(2e7, "float", lo=0.0, unit="g/(cm^0.5·s²)", doc="Hertz constant, F = Y·ξ^1.5 (disks, compound)"),
-        "gamma_n": Key(2000.0, "float", lo=0.0, unit="1/s", doc="normal damping of disk contacts"),
-        "gamma_s": Key(500.0, "float", lo=0.0, unit="1/s",
+        "Y": Key(2e7, "float", lo=0.0, unit="g cm-0.5 s-2", doc="Hertz constant, F = Y·ξ^1.5 (disks, compound)"),
+        "gamma_n": Key(2000.0, "float", lo=0.0, unit="s-1", doc="normal damping of disk contacts"),
+        "gamma_s": Key(500.0, "float", lo=0.0, unit="s-1",
                        doc="tangential damping (2000 is unstable with Gear at δt = 2e-5, docs/MODELS.md)"),
         "mu": Key(0.5, "float", lo=0.0, unit="1", doc="Coulomb friction coefficient of disk contacts"),
-        "spring_k": Key(2e5, "float", positive=True, unit="g/s²",
+        "spring_k": Key(2e5, "float", positive=True, unit="g s-2",
                         doc="stiffness of compound-grain springs (2 beams of E = 1e5)"),
-        "spring_c": Key(10.0, "float", lo=0.0, unit="g/s", doc="damping of compound-grain springs (2 beams of γ = 5)"),
+        "spring_c": Key(10.0, "float", lo=0.0, unit="g s-1", doc="damping of compound-grain springs (2 beams of γ = 5)"),
     },
     "time": {
         "dt": Key("auto", "float_auto", positive=True, unit="s",
@@ -108,12 +109,12 @@ SCHEMA: dict[str, Any] = {
                                doc="largest ω·δt of undamped contacts (Gear, c0 = 3/16: 0.313)"),
     },
     "schedule": {
-        "omega_min": Key(0.1, "float", lo=0.0, hi=1000.0, unit="1/s", doc="lowest drum angular velocity Ω"),
-        "omega_max": Key(1.3, "float", lo=0.0, hi=1000.0, unit="1/s", doc="highest drum angular velocity Ω"),
-        "omega_step": Key(0.1, "float", positive=True, unit="1/s", doc="Ω step between stages"),
+        "omega_min": Key(0.1, "float", lo=0.0, hi=1000.0, unit="s-1", doc="lowest drum angular velocity Ω"),
+        "omega_max": Key(1.3, "float", lo=0.0, hi=1000.0, unit="s-1", doc="highest drum angular velocity Ω"),
+        "omega_step": Key(0.1, "float", positive=True, unit="s-1", doc="Ω step between stages"),
         "settle_time": Key(3.0, "float", lo=0.0, unit="s",
                            doc="time at Ω = 0 before relaxing: the cap when settle_speed > 0, else fixed"),
-        "settle_speed": Key(0.5, "float", lo=0.0, unit="cm/s",
+        "settle_speed": Key(0.5, "float", lo=0.0, unit="cm s-1",
                             doc="settling ends when no grain moves faster (checked every 0.01 s); "
                                 "0 = settle for settle_time"),
         "relax_time": Key(1.5, "float", lo=0.0, unit="s", doc="time at omega_min before the first stage"),

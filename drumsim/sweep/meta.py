@@ -16,7 +16,6 @@ Units are CGS in the H5MD/UDUNITS grammar: ``cm``, ``s``, ``s-1``, ``g cm-2``, `
 
 from __future__ import annotations
 
-import re
 from typing import Any
 
 from .spec import _canonical
@@ -51,34 +50,15 @@ SUMMARY_UNITS: dict[str, str | None] = {
     "theta_com_source": None, "run_finalized": None,
 }
 
-# How the config schema's docs spell units (their first unit-like word), in the grammar above.
-_DOC_UNITS = {"cm": "cm", "s": "s", "rad": "rad", "1/s": "s-1", "cm/s": "cm s-1", "g/s": "g s-1",
-              "g/s²": "g s-2", "cm³": "cm3", "g/cm²": "g cm-2", "g/(cm·s²)": "g cm-1 s-2"}
-# config keys whose doc names no unit that way
-_CONFIG_UNITS = {"disks.Y": "g cm-1.5 s-2"}  # F = Y·ξ^1.5, F a force per cm of depth (g s-2)
-_WORD = re.compile(r"[^\s,;:]+")
-
-
 def config_unit(key: str) -> str | None:
-    """The unit of a config key: the schema's ``unit`` if it declares one, else the first unit named
-    in its doc (``"cm, side of …"``, ``"s of simulated time"``), else ``1`` for a number and ``None``
-    for a string or a flag."""
+    """The unit of a config key, as the schema declares it (drumsim/config.py, H5MD grammar);
+    None for a string or a flag ("-")."""
     from drumsim.config import KEYS
 
     k = KEYS.get(key)
-    if k is None:
+    if k is None or k.unit == "-":
         return None
-    declared = getattr(k, "unit", None)
-    if declared is not None:
-        return declared
-    if key in _CONFIG_UNITS:
-        return _CONFIG_UNITS[key]
-    if k.kind in ("str", "bool"):
-        return None
-    for word in _WORD.findall(k.doc or ""):
-        if word in _DOC_UNITS:
-            return _DOC_UNITS[word]
-    return "1"
+    return k.unit
 
 
 def summary_unit(key: str, declared: dict[str, Any]) -> str | None:
