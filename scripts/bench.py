@@ -102,7 +102,8 @@ def case_simulation(name: str, threads: int = 1):
         sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]), int(z["settle_steps"]))
         return sim, 0.0
     t0 = time.perf_counter()
-    while sim.settle_steps is None:                       # settle: until at rest, or the fixed time
+    # settle: until at rest (settle_steps is set then), or the fixed time (the settle segment's end)
+    while sim.settle_steps is None and sim.step < sim.schedule[0].end:
         sim.run(steps=max(1, int(round(0.01 / sim.dt))))
     sim.run(steps=int(round(SPINUP / sim.dt)))            # turning before the timed steps
     CACHE.mkdir(parents=True, exist_ok=True)

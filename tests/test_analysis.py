@@ -508,8 +508,9 @@ def test_summary_and_stages_carry_units(tmp_path):
     write_synthetic_run(tmp_path / "run")
     summary = analyze_run(tmp_path / "run", figures=False, xdmf=False, **QUIET)
     units = summary["units"]
-    # every key of the summary has its unit, every stage field too
-    assert set(summary) - {"units"} <= set(units)
+    # every key of the summary has its unit, every stage field too (the provenance is a record)
+    assert "provenance" in summary
+    assert set(summary) - {"units", "provenance"} <= set(units)
     assert set(units["stages"]) == set(summary["stages"][0])
     assert units["omega_cr_up"] == "s-1" and units["theta_c_deg"] == "degree"
     assert units["stages"]["v_surf_mean"] == "cm s-1" and units["stages"]["sigma_flow"] == "1"
