@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from drumsim.errors import InputError
+from drumsim.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, InputError
 
 from .collect import aggregate
 from .executors import _Backend, _run_points
@@ -33,12 +33,12 @@ def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None =
               point_fn: Callable[..., Any] | None = None, aggregate_only: bool = False) -> int:
     """Run a sweep; the engine behind ``drumsim sweep`` (options in the module docstring).
 
-    ``sweep_path``  the sweep file (DESIGN §7).
+    ``sweep_path``  the sweep file (docs/SWEEPS.md).
     ``out_dir``     default ``results/sweeps/<name>``.
     ``jobs``        ``-j``: local worker processes (1: this process).
     ``scheduler``   ``--scheduler``: a Dask scheduler address; overrides ``jobs``.
     ``point``       ``--point``: run only this point (id or 0-based index) here; returns its exit code
-                    (0, 1, 2 or 75) and does not aggregate.
+                    (``drumsim.errors.EXIT_*``: 0, 1, 2 or 75) and does not aggregate.
     ``list_only``   ``--list``: print the ids on stdout, one per line; writes nothing.
     ``aggregate_only`` run nothing; only collect the points' state into the table and figures (for a
                     job that runs after a Slurm array; suggested CLI flag ``--aggregate``).
@@ -53,7 +53,7 @@ def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None =
     if list_only:
         sys.stdout.write("".join(p.id + "\n" for p in points))
         sys.stdout.flush()
-        return 0
+        return EXIT_OK
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise InputError(f"-j/--jobs: must be a positive integer (got {jobs!r})")
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
@@ -136,13 +136,13 @@ def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None =
     if point is not None:
         res = results.get(selected[0].id)
         if res is None:
-            return 75 if interrupted else 0
+            return EXIT_INTERRUPTED if interrupted else EXIT_OK
         if res["status"] == "done":
-            return 0
+            return EXIT_OK
         if res["status"] == "interrupted":
-            return 75
+            return EXIT_INTERRUPTED
         code = res.get("exit_code")
-        return code if isinstance(code, int) and code not in (0, 75) else 1
+        return code if isinstance(code, int) and code not in (EXIT_OK, EXIT_INTERRUPTED) else EXIT_FAILED
 
     rows = aggregate(sweep, points, out, results, console=console)
     failed = [r for r in rows if r["status"] == "failed"]
@@ -152,9 +152,9 @@ def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None =
     if failed:
         console.print(f"[bold red]{len(failed)} of {len(rows)} points failed:[/] "
                       + ", ".join(escape(r["id"]) for r in failed))
-        return 1
+        return EXIT_FAILED
     if interrupted or not_done:
         console.print(f"[yellow]interrupted: {len(not_done)} of {len(rows)} points not done; rerun to resume[/]")
-        return 75
+        return EXIT_INTERRUPTED
     console.print(f"[green]all {len(rows)} points done[/]")
-    return 0
+    return EXIT_OK

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from drumsim.io.atomic import atomic_write_bytes
 
 DONE_MARKER = ".sweep-done"
 RAN_MARKER = ".sweep-ran"
@@ -27,29 +27,10 @@ def _json_default(o: object):
 
 
 def atomic_write(path: Path, data: str | bytes) -> None:
-    """Write a file that is either absent, the old version or complete: tmp in the same directory,
-    fsync, ``os.replace``, fsync of the directory. Text is written as UTF-8 without newline
-    translation. The sweep's only writer of files other than the runs' own: when the project's
-    shared helper (``drumsim.io.atomic``) lands, this body becomes a call to it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    with contextlib.suppress(OSError):  # the rename itself survives a crash (not on every platform)
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
+    """Write a file that is either absent, the old version or complete (``drumsim.io.atomic``: tmp
+    in the same directory, fsync, ``os.replace``, fsync of the directory). Text is written as UTF-8
+    without newline translation. The sweep's only writer of files other than the runs' own."""
+    atomic_write_bytes(path, data.encode("utf-8") if isinstance(data, str) else bytes(data))
 
 
 def _write_json(path: Path, obj: object) -> None:

@@ -19,6 +19,8 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from drumsim.errors import EXIT_NAMES
+
 from .spec import _canonical
 
 META_FILE = "summary.meta.json"
@@ -34,7 +36,8 @@ FIXED_COLUMNS: dict[str, tuple[str | None, str]] = {
     "id": (None, "point id: swept values, seed and a hash of all overrides (docs/SWEEPS.md)"),
     "status": (None, "done | failed | interrupted | running | pending"),
     "seed": ("1", "the point's seed (empty without a seeds list)"),
-    "exit_code": (None, "exit code of the point's run: 0 done, 1 failed, 2 bad input, 75 interrupted"),
+    "exit_code": (None, "exit code of the point's run: "
+                  + ", ".join(f"{code} {name}" for code, name in EXIT_NAMES.items())),
     "elapsed_s": ("s", "wall-clock time of the point's last attempt"),
     "error": (None, "why the point failed"),
 }

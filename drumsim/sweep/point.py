@@ -11,6 +11,8 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable
 
+from drumsim.errors import EXIT_INTERRUPTED, EXIT_NAMES, EXIT_OK
+
 from .dask_backend import _dask_threads
 from .files import (
     DONE_MARKER,
@@ -25,7 +27,7 @@ from .files import (
 )
 from .spec import _one_line
 
-EXIT_NAMES = {0: "done", 1: "run failed", 2: "bad input", 75: "interrupted"}
+__all__ = ["EXIT_NAMES", "PointFailed", "run_point"]  # EXIT_NAMES re-exported from drumsim.errors
 
 
 class PointFailed(Exception):
@@ -104,7 +106,7 @@ def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
             threads = _dask_threads()
         out = point_fn(task["base"], str(d), dict(task["overrides"]), threads, resume=resume,
                        quiet=task.get("quiet", True))
-        if isinstance(out, bool) or (isinstance(out, int) and out != 0):
+        if isinstance(out, bool) or (isinstance(out, int) and out != EXIT_OK):
             raise PointFailed(int(out))
         summary = out if isinstance(out, dict) else {}
         elapsed = round(time.time() - t0, 3)
@@ -113,11 +115,11 @@ def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
                                       "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
         with contextlib.suppress(FileNotFoundError):
             (d / STATUS_FILE).unlink()
-        result.update(status="done", exit_code=0, elapsed_s=elapsed, summary=summary)
+        result.update(status="done", exit_code=EXIT_OK, elapsed_s=elapsed, summary=summary)
         return result
     except Exception as e:  # noqa: BLE001 - reported, and the other points go on
         if isinstance(e, PointFailed):
-            status = "interrupted" if e.exit_code == 75 else "failed"
+            status = "interrupted" if e.exit_code == EXIT_INTERRUPTED else "failed"
             result.update(status=status, exit_code=e.exit_code, error=str(e))
         else:
             result.update(status="failed", exit_code=None, error=f"{type(e).__name__}: {_one_line(e)}"[:500])
