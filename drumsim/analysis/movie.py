@@ -7,14 +7,15 @@ the right extension, then renamed into place.
 
 from __future__ import annotations
 
-import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
 from matplotlib.colors import Normalize
 
 from drumsim.errors import InputError
+from drumsim.io.atomic import atomic_write_bytes
 
 from .plots import _figure, draw_bodies, snapshot
 
@@ -54,30 +55,29 @@ def write_movie(run, analysis, path, fmt="gif", max_frames=300, fps=20, dpi=80) 
     fig.colorbar(coll[0], ax=ax, label="grain speed |v| (cm/s)")
     title = ax.set_title("")
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    # matplotlib's writers pick the format from the file name, so the frames go to a scratch file
+    # with the movie's suffix, and its bytes then to ``path`` through the one atomic write
     try:
-        with writer.saving(fig, str(tmp), dpi):
-            for k in frames:
-                snap = snapshot(run, int(k), analysis)
-                g, w = ~snap.tri_wall, snap.tri_wall
-                coll[0].set_verts(snap.tri_vertices[g])
-                coll[0].set_array(snap.tri_speed[g])
-                coll[1].set_verts(snap.tri_vertices[w])
-                if snap.disk_center.size:
-                    # patch collections cannot move their patches: redraw the disks
-                    for c in coll[2:]:
-                        c.remove()
-                    coll = coll[:2] + draw_bodies_disks(ax, snap, norm)
-                where = f"stage {snap.stage}" if snap.stage >= 0 else "relaxation"
-                title.set_text(f"t = {snap.time:.2f} s, Ω = {snap.omega:.3g} 1/s, {where}")
-                writer.grab_frame()
-        os.replace(tmp, path)
+        with tempfile.TemporaryDirectory(prefix="drumsim-movie-") as scratch_dir:
+            scratch = Path(scratch_dir) / f"movie{path.suffix}"
+            with writer.saving(fig, str(scratch), dpi):
+                for k in frames:
+                    snap = snapshot(run, int(k), analysis)
+                    g, w = ~snap.tri_wall, snap.tri_wall
+                    coll[0].set_verts(snap.tri_vertices[g])
+                    coll[0].set_array(snap.tri_speed[g])
+                    coll[1].set_verts(snap.tri_vertices[w])
+                    if snap.disk_center.size:
+                        # patch collections cannot move their patches: redraw the disks
+                        for c in coll[2:]:
+                            c.remove()
+                        coll = coll[:2] + draw_bodies_disks(ax, snap, norm)
+                    where = f"stage {snap.stage}" if snap.stage >= 0 else "relaxation"
+                    title.set_text(f"t = {snap.time:.2f} s, Ω = {snap.omega:.3g} 1/s, {where}")
+                    writer.grab_frame()
+            atomic_write_bytes(path, scratch.read_bytes())
     except (OSError, RuntimeError) as exc:
         raise InputError(f"{path}: cannot write the movie ({' '.join(str(exc).split())})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
