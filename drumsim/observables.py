@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .engine import SPECIES_WALL_DRIVEN
+
 
 @dataclass(frozen=True)
 class Field:
@@ -71,7 +73,7 @@ BODY_FIELDS = (
           "areal moment of inertia about the body's centroid, per cm of depth"),
     Field("grain", None, (), np.int64, None, "grain index of the body, -1 for wall bodies"),
     Field("species", None, (), np.int64, None,
-          "0 grain triangle, 1 grain disk, 2 free wall body, 3 driven wall body"),
+          "0 grain triangle, 1 grain disk, 2 free wall body, 3 driven wall body (engine.SPECIES_*)"),
     Field("shape/vertices", "cm", (3, 2), np.float64, None,
           "body-frame triangle vertices about the centroid (zeros for disks)"),
     Field("shape/radius", "cm", (), np.float64, None,
@@ -129,7 +131,7 @@ def measure(gear, mass, inertia, grain, species, n_grains, force, pair_out, npai
         vx = gear[1, i, 0] * inv_dt
         vy = gear[1, i, 1] * inv_dt
         w = gear[1, i, 2] * inv_dt
-        if species[i] == 3:
+        if species[i] == SPECIES_WALL_DRIVEN:
             x = gear[0, i, 0]
             y = gear[0, i, 1]
             tq += x * force[i, 1] - y * force[i, 0] + force[i, 2]
@@ -155,12 +157,13 @@ def measure(gear, mass, inertia, grain, species, n_grains, force, pair_out, npai
     cx = mx / mt
     cy = my / mt
     beam = 0.0
-    for l in range(link_out.shape[0]):
+    for l in range(link_out.shape[0]):  # link_out columns: fax, fay, ta, tb, energy (engine.py)
         beam += link_out[l, 4]
     nc = 0
     dmax = 0.0
     dsum = 0.0
     nfb = 0.0
+    # pair_out columns: fbx, fby, ta, tb, Q, depth ratio, fallback (engine.py)
     for k in range(npairs):
         if pair_out[k, 4] > 0.0:
             nc += 1

@@ -234,10 +234,9 @@ def test_observables_table_matches_the_kernel():
     from drumsim.observables import measure
 
     out = np.zeros(OUT_SIZE)
-    sim._evaluate(force_build=False)  # white-box: the buffers Simulation.measure() reads
-    nb = sim.nb_api
+    ev = sim.stepper.evaluate(force_build=False)  # the buffers Simulation.measure() reads
     measure(sim.gear, sim.mass, sim.scenario.inertia, sim.grain, sim.species, sim.scenario.n_grains,
-            sim._api[0], nb.pair_out, int(nb.nl_int[0]), sim._api[1], sim.dt, out)
+            ev.force, ev.pair_out, ev.n_pairs, ev.link_out, sim.dt, out)
     again = values_from_out(out, vals["omega"], vals["drum_angle"], vals["stage"], vals["branch"])
     for f in OBSERVABLES:
         np.testing.assert_array_equal(np.asarray(again[f.name]), np.asarray(vals[f.name]), err_msg=f.name)
