@@ -14,6 +14,7 @@ import argparse
 import numpy as np
 
 from drumsim.config import config_from_text, parse_set
+from drumsim.engine import SPECIES_WALL_FREE
 from drumsim.io.checkpoint import read_checkpoint
 from drumsim.simulation import Simulation
 
@@ -29,14 +30,16 @@ def main():
     sim = Simulation(cfg, threads=1, parallel=False)
     arrays, attrs = read_checkpoint(f"{a.run}/checkpoint.h5")
     sim.restore(arrays, int(attrs["step"]))
-    wall_links = np.nonzero(sim.grain[sim.link_ij[:, 0]] < 0)[0]
-    free_wall = sim.species == 2
+    bodies = sim.bodies
+    wall_links = np.nonzero(bodies.grain[sim.scenario.link_ij[:, 0]] < 0)[0]
+    free_wall = bodies.species == SPECIES_WALL_FREE
     for _ in range(a.steps // a.every):
         sim.advance(a.every)
         v, _ = sim.measure()
-        spin = np.abs(sim.gear[1, free_wall, 2] / sim.dt).max()
+        spin = np.abs(sim.state.angular_velocity[free_wall]).max()
+        link_energy = sim.stepper.evaluate(force_build=False).link_out[:, 4]  # erg per link
         print(f"t {sim.time:.3f} s  max overlap {v['max_overlap']:.3f}  KE {v['kinetic_energy']:.1f} erg  "
-              f"wall link energy max {sim.link_out[wall_links, 4].max():.2f} erg  wall spin max {spin:.1f} rad/s")
+              f"wall link energy max {link_energy[wall_links].max():.2f} erg  wall spin max {spin:.1f} rad/s")
 
 
 if __name__ == "__main__":

@@ -293,7 +293,7 @@ def free_grain_sim(rho, dt, n_grains=1, size=0.1, extra=None):
             "grains.size_max": size, "time.dt": dt, **FREE}
     over.update(extra or {})
     sim = Simulation.from_config(PAPER, overrides=over, threads=1, check_stability=False)
-    sim.prm[E.P_GY] = 0.0
+    sim.stepper.prm[E.P_GY] = 0.0  # drum.gravity must be > 0: switch it off in the kernels' parameters
     return sim
 
 
@@ -337,7 +337,7 @@ def fit_rate(steps, es, lo=1e-17, hi=1e6, skip=20, span=2000):
 def free_grain_run(rho, dt, nsteps, seed=7, scale=1.0, stop_above=math.inf):
     sim = free_grain_sim(rho, dt)
     rng = np.random.default_rng(seed)
-    idx = np.nonzero(sim.grain == 0)[0]
+    idx = np.nonzero(sim.bodies.grain == 0)[0]
     P = float(sim.scenario.grain_sizes[0])
     w_beam = sim.stability["omegas"]["grain beams"]
     st = sim.state
@@ -378,7 +378,7 @@ def free_grain_run(rho, dt, nsteps, seed=7, scale=1.0, stop_above=math.inf):
     steps, es = np.array(steps), np.array(es)
     _, spin = internal_energy(sim, idx) if status == "ran" else (0.0, float("nan"))
     pos = sim.state.position[idx]
-    L0 = sim.link_par[0, 5]
+    L0 = sim.scenario.link_par[0, 5]
     strain = float(np.abs(np.linalg.norm(pos[[1, 2, 3, 0]] - pos, axis=1) / L0 - 1).max())
     return {"rho": rho, "dt": dt, "steps": int(sim.step), "status": status, "e_end": float(es[-1]),
             "e_max": float(np.nanmax(es[1:])), "rate": fit_rate(steps, es), "stab": sim.stability, "P": P,
@@ -388,7 +388,7 @@ def free_grain_run(rho, dt, nsteps, seed=7, scale=1.0, stop_above=math.inf):
 def section_free_grain(cases, nsteps):
     out = ["## 3. A free grain: does its deformation decay?", "",
            f"One grain of P = 0.1 cm (`grains.n_grains = 1`, `grains.size_min = grains.size_max = 0.1`), "
-           "gravity off (`sim.prm[engine.P_GY] = 0`), no settling drag (settle and relax times 0, Ω = 0), "
+           "gravity off (`sim.stepper.prm[engine.P_GY] = 0`), no settling drag (settle and relax times 0, Ω = 0), "
            "moved to the drum centre, far from the wall. Each triangle displaced by N(0, 0.01·P) per "
            "coordinate and turned by N(0, 0.01 rad); velocities N(0, 0.01·P·ω_beam), angular velocities "
            "N(0, 0.01·ω_beam); the grain's net momentum and rigid spin removed. E = beam energy + kinetic "
@@ -430,7 +430,7 @@ def section_free_grain(cases, nsteps):
 # ------------------------------------------------------------------------------------------------
 
 def grain_com(sim, g):
-    idx = np.nonzero(sim.grain == g)[0]
+    idx = np.nonzero(sim.bodies.grain == g)[0]
     m = sim.bodies.mass[idx]
     st = sim.state
     return (m[:, None] * st.position[idx]).sum(0) / m.sum(), (m[:, None] * st.velocity[idx]).sum(0) / m.sum()
@@ -572,11 +572,11 @@ def section_collisions(rho, quick):
 
 def link_strain(sim):
     pos = sim.state.position
-    a, b = sim.link_ij[:, 0], sim.link_ij[:, 1]
+    a, b = sim.scenario.link_ij[:, 0], sim.scenario.link_ij[:, 1]
     L = np.linalg.norm(pos[b] - pos[a], axis=1)
-    L0 = sim.link_par[:, 5]
-    grain_links = (sim.grain[a] >= 0) & (sim.grain[b] >= 0)
-    return ((L - L0) / L0)[grain_links], sim.grain[a][grain_links]
+    L0 = sim.scenario.link_par[:, 5]
+    grain_links = (sim.bodies.grain[a] >= 0) & (sim.bodies.grain[b] >= 0)
+    return ((L - L0) / L0)[grain_links], sim.bodies.grain[a][grain_links]
 
 
 def settled_bed(rho, settle_steps, relax_steps):
@@ -611,12 +611,14 @@ def settled_bed(rho, settle_steps, relax_steps):
     vcom = np.array([grain_com(sim, k)[1] for k in range(n)])
     # grains linearised about their bed configuration (beams only, contacts left out) against rest
     c0 = sim.cfg["time.gear_c0"]
-    q_bed, q_rest = sim.gear[0].copy(), sim.scenario.position.copy()
+    st = sim.state
+    q_bed, q_rest = np.column_stack([st.position, st.angle]), sim.scenario.position.copy()
 
     def lin(gk, q):
-        bodies = [int(b) for b in np.nonzero(sim.grain == gk)[0]]
-        sel = [k for k, (a, b) in enumerate(sim.link_ij) if a in bodies or b in bodies]
-        return link_jacobian(q, sim.mass, sim.scenario.inertia, sim.link_ij[sel], sim.link_par[sel], bodies)
+        bodies = [int(b) for b in np.nonzero(sim.bodies.grain == gk)[0]]
+        sel = [k for k, (a, b) in enumerate(sim.scenario.link_ij) if a in bodies or b in bodies]
+        sc = sim.scenario
+        return link_jacobian(q, sc.mass, sc.inertia, sc.link_ij[sel], sc.link_par[sel], bodies)
 
     omega_bed = np.array([N.omega_max(*lin(k, q_bed)[::2]) for k in range(n)])
     squashed = []
@@ -645,7 +647,7 @@ def section_bed(densities, settle_steps, relax_steps):
            f"`schedule.relax_time = 0.5`; {settle_steps:,} steps of settling (0.3 s, with the settling drag) "
            f"then {relax_steps:,} steps without drag. Overlaps from `sim.measure()` at the last step "
            "(depth/size over the contacts); strain (L − L0)/L0 of grain links from the triangles' positions "
-           "(`sim.link_ij`, L0 = `sim.link_par[:, 5]`). Ranges: min–max over the samples of the last 0.1 s "
+           "(`sim.scenario.link_ij`, L0 = `sim.scenario.link_par[:, 5]`). Ranges: min–max over the samples of the last 0.1 s "
            "(every 1000 steps), θ_COM likewise. Depth h = y_top − y_COM of a grain, y_top the highest grain "
            "top. Without the drag the bed is not quite still: it rocks by about a degree (θ_COM) and its grains "
            "keep a speed of order 1 cm/s, see the rms column.", "",
