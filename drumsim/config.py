@@ -1,4 +1,4 @@
-"""Configuration: TOML → defaults merged → ``--set`` overrides → validated ``Config`` (DESIGN §7).
+"""Configuration: TOML → defaults merged → ``--set`` overrides → validated ``Config`` (docs/CONFIG.md).
 
 Every key has a default, a type and an allowed range; unknown keys, wrong types and values out of
 range raise ``InputError`` with one line naming the key, the value and what is allowed.

@@ -1,4 +1,4 @@
-"""Exceptions that the CLI maps to exit codes, and the exit codes themselves: their one home (DESIGN §5)."""
+"""Exceptions that the CLI maps to exit codes, and the exit codes themselves: their one home (docs/CLI.md, "Exit codes")."""
 
 
 class InputError(Exception):

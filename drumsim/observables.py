@@ -1,4 +1,4 @@
-"""Per-sample scalars of the state (DESIGN §4 observables), one Numba pass over bodies and pairs.
+"""Per-sample scalars of the state (docs/RUNDIR.md observables), one Numba pass over bodies and pairs.
 
 Units: flows g·cm/s (areal masses, per cm of depth), energies erg, angles rad, torques dyn·cm.
 The table of every quantity written to a run directory (name, H5MD unit, shape, dtype, slot) is
@@ -33,7 +33,7 @@ class Field:
     doc: str
 
 
-# Per-sample observables, in the order of /observables/<name> (DESIGN §4). The slots are where
+# Per-sample observables, in the order of /observables/<name> (docs/RUNDIR.md). The slots are where
 # measure() puts them; values_from_out() reads them back with this table.
 OBSERVABLES = (
     Field("omega", "s-1", (), np.float64, None, "Ω of the drum, clockwise positive"),

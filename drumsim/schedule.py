@@ -1,4 +1,4 @@
-"""The Ω schedule (paper §4, DESIGN §2) as a list of segments of whole steps.
+"""The Ω schedule (paper §4, docs/MODEL.md §10) as a list of segments of whole steps.
 
 Settle at Ω = 0 (stage −1), relax at the first stage's Ω (stage −1), then the measured stages 0, 1, …:
 up Ω_min, Ω_min + ΔΩ, …, Ω_max; down Ω_max − ΔΩ, …, Ω_min. A stage lasts ``stage_time`` or

@@ -1,4 +1,4 @@
-"""Stability check before the first step (DESIGN §1 "Time step and density"; docs/STABILITY.md).
+"""Stability check before the first step (docs/MODEL.md §7 "Time step and density"; docs/STABILITY.md).
 
 Model-independent: the grain model (drumsim/models/<shape>/stability.py) names its parts, each a
 linear mode with its highest frequency ω and the largest δt at which the Gear map

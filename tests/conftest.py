@@ -1,5 +1,5 @@
 """Shared helpers of the physics and contract tests: independent references (shapely geometry, the
-beam energy of DESIGN §1 written out in numpy), random triangles, and small free-grain set-ups.
+beam energy of docs/MODEL.md §3 written out in numpy), random triangles, and small free-grain set-ups.
 
 Nothing here calls the code under test to produce a reference value.
 """
@@ -97,7 +97,7 @@ def wrap(a):
 
 
 def beam_energy_ref(xa, ya, pa, xb, yb, pb, uax, uay, ubx, uby, L0, E, I):
-    """U = E/2 (L − L0)² + 2EI/L (Θa² + ΘaΘb + Θb²) (DESIGN §1), Θ the signed angle from the chord
+    """U = E/2 (L − L0)² + 2EI/L (Θa² + ΘaΘb + Θb²) (docs/MODEL.md §3), Θ the signed angle from the chord
     C_A→C_B to the body-fixed beam direction, from angles (not from the kernel's formulas)."""
     dx, dy = xb - xa, yb - ya
     L = math.hypot(dx, dy)

@@ -1,4 +1,4 @@
-"""Test helper: a synthetic run directory in the layout of DESIGN §4 / ARCHITECTURE.md, with known answers.
+"""Test helper: a synthetic run directory in the layout of docs/RUNDIR.md, with known answers.
 
 The bed is a square lattice of square grains (4 triangle bodies each) filling a circular segment of
 the drum whose flat surface is inclined by θ(Ω) = θ_c + a·Ω². The lattice is aligned with the

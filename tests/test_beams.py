@@ -2,7 +2,7 @@
 
 ``link_force`` returns the force on A (on B it is the negative), the torques on A and B and the
 elastic energy. The references are the energy U = E/2 (L − L0)² + 2EI/L (Θa² + ΘaΘb + Θb²) of
-DESIGN §1 written out from angles (conftest.beam_energy_ref), its numerical gradient, and cases
+docs/MODEL.md §3 written out from angles (conftest.beam_energy_ref), its numerical gradient, and cases
 worked out by hand.
 """
 

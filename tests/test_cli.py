@@ -1,4 +1,4 @@
-"""The command line's error contract (issue 2, item 8.10; DESIGN §5): bad input exits 2 with exactly
+"""The command line's error contract (issue 2, item 8.10; docs/CLI.md): bad input exits 2 with exactly
 one line on stderr, no traceback, and leaves no run directory behind; SIGINT/SIGTERM during a run
 exit 75 after a checkpoint that --resume continues to completion."""
 

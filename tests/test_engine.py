@@ -300,7 +300,7 @@ def test_settled_pile(settled):
 
 
 def own_observables(sim):
-    """DESIGN §4 / ARCHITECTURE observables of the current state, from the state alone."""
+    """docs/RUNDIR.md observables of the current state, from the state alone."""
     st = sim.state
     m = sim.bodies.mass
     J = sim.bodies.inertia
@@ -335,7 +335,7 @@ def test_observables_of_the_sampled_state(settled):
 
 def test_energy_and_torque_observables_are_those_of_the_sampled_state():
     """beam_energy and wall_torque belong to the same state as the positions and velocities the
-    sample is recorded with (DESIGN §4: elastic energy stored in all links; torque the ring
+    sample is recorded with (docs/RUNDIR.md: elastic energy stored in all links; torque the ring
     applies, clockwise positive), to round-off: here while the tiny pile lands, grains vibrating."""
     sim = Simulation.from_config(TINY, threads=1)
     while sim.measure()[0]["n_contacts"] < 5:

@@ -299,7 +299,7 @@ def test_world_vertices():
 
 def test_triangle_inertia_side_formula():
     """J about the centroid = m (a² + b² + c²)/36 for sides a, b, c; the grain triangle (sides P,
-    P/√2, P/√2) has J = m P²/18 (DESIGN §1)."""
+    P/√2, P/√2) has J = m P²/18 (docs/MODEL.md §2)."""
     rng = np.random.default_rng(13)
     verts = np.array([random_triangle(rng, 1.0) for _ in range(50)])
     verts -= verts.mean(axis=1, keepdims=True)

@@ -3,7 +3,7 @@
 Order of the scheme. One step of the 6-value Gear predictor–corrector on x'' = −ω²x is a linear map
 of the stack; its principal eigenvalue differs from e^{iωδt} by O(h⁶) per step for c0 = 3/16 (and
 O(h⁷) for 3/20), so a run from the exact stack has a global error O(h⁵) (O(h⁶)) at fixed T.
-The drumsim start sets r3 = r4 = r5 = 0 (DESIGN §1). For x(0) = 1, v(0) = 0 the exact r3 and r5 are
+The drumsim start sets r3 = r4 = r5 = 0 (docs/MODEL.md §6). For x(0) = 1, v(0) = 0 the exact r3 and r5 are
 0 anyway and r4 = h⁴/24 is wrong by O(h⁴): that start error dominates, and the global error is
 O(h⁴). These are the bands asserted below; a wrong Pascal coefficient or corrector constant
 drops the order to 2 or less. With nonzero initial velocities r3 = h³/6·x''' is wrong by O(h³),
@@ -11,7 +11,7 @@ which shows as an O(δt²) velocity (energy) offset made in the first steps: the
 separate that start transient from the drift that follows.
 
 Energy. A free grain with the energy-consistent beams and γ = 0 conserves kinetic + beam energy
-(computed here from the state and the formula of DESIGN §1, not from the code's observables);
+(computed here from the state and the formula of docs/MODEL.md §6, not from the code's observables);
 two grains colliding head-on along a line of symmetry conserve it too (a 1-D motion: the contact
 force Y·Q of the approach distance alone is conservative).
 """
@@ -36,7 +36,7 @@ COEF = {c0: np.array([c0, 251 / 360, 1.0, 11 / 18, 1 / 6, 1 / 60]) for c0 in (C0
 
 
 def reference_oscillator(w, dt, nsteps, c0, exact_start):
-    """The Gear scheme of DESIGN §1 written out independently (Pascal-matrix predictor, corrector
+    """The Gear scheme of docs/MODEL.md §6 written out independently (Pascal-matrix predictor, corrector
     from the acceleration at the predicted state) for x'' = −ω²x, x(0) = 1, v(0) = 0. Start: the
     exact stack r_k = h^k/k!·d^k cos/dt^k, or drumsim's (r2 from the force, r3..r5 = 0)."""
     r = np.zeros(6)

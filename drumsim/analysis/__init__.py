@@ -1,4 +1,4 @@
-"""Analysis of a drumsim run directory: the measurements of DESIGN §2 (paper §4) and Figs. 4–9.
+"""Analysis of a drumsim run directory: the measurements of docs/MODEL.md §10 (paper §4) and Figs. 4–9.
 
 Entry point: :func:`analyze_run`. The measurements are freud-style objects in
 :mod:`drumsim.analysis.measures` (construct with parameters, ``.compute(...)``, read attributes),

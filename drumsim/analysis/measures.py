@@ -1,4 +1,4 @@
-"""The measurements of DESIGN §2 (paper §4), as pure numpy functions and freud-style objects.
+"""The measurements of docs/MODEL.md §10 (paper §4), as pure numpy functions and freud-style objects.
 
 Every object is built with its parameters, then ``.compute(...)`` fills its attributes and returns
 the object itself, e.g. ``FlowFluctuation().compute(flow_pos).sigma_flow``.
@@ -24,7 +24,7 @@ import numpy as np
 _trapezoid = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz
 
 PAPER_THETA_C_DEG = 22.3  # paper §4, Fig. 9
-DEFAULT_SIGMA_THRESHOLD = 0.1  # DESIGN §2, paper Fig. 7
+DEFAULT_SIGMA_THRESHOLD = 0.1  # docs/MODEL.md §10, paper Fig. 7
 
 __all__ = [
     "PAPER_THETA_C_DEG",
@@ -133,7 +133,7 @@ def midline_flux(position, velocity, mass, width: float, x0: float = 0.0):
     ``(J_pos [F], J_neg [F])``: the part carried in +x (the surface flow downhill, for the
     clockwise drum) and the magnitude of the part carried in −x (the bed rising with the wall).
     In steady flow J_pos and J_neg agree on average, and J_pos is the surface flow alone: unlike
-    f→ (Σ m·v_x of all grains moving in +x, DESIGN §2) it has no contribution from the bulk."""
+    f→ (Σ m·v_x of all grains moving in +x, docs/MODEL.md §10) it has no contribution from the bulk."""
     pos = np.asarray(position, dtype=float)
     vel = np.asarray(velocity, dtype=float)
     m = np.asarray(mass, dtype=float)
@@ -573,7 +573,7 @@ def critical_omega(omega, sigma, threshold: float = DEFAULT_SIGMA_THRESHOLD):
 
 
 class CriticalOmega:
-    """Ω_cr per branch and the hysteresis Ω_cr↑ − Ω_cr↓ (DESIGN §2); see :func:`critical_omega`.
+    """Ω_cr per branch and the hysteresis Ω_cr↑ − Ω_cr↓ (docs/MODEL.md §10); see :func:`critical_omega`.
 
     ``compute(omega [n], sigma [n], branch [n] (+1 up, −1 down))``. Attributes: ``omega_cr_up``,
     ``omega_cr_down`` (1/s or None), ``hysteresis`` (1/s or None), ``threshold``.
@@ -663,7 +663,7 @@ class MassBalance:
     with ρφ the bed's mean areal density (g/cm², solid density × packing fraction) and B the bed.
     Σ m·v_x = M·v_com,x averages to 0 in steady flow, so ⟨f→⟩ = ⟨f←⟩: the surface flow carries back
     what the rotation carries up. For a half-filled drum with a horizontal surface ∫∫|y| dA = 2R³/3,
-    i.e. f = ⅔·ρφ·Ω·R³; the DESIGN's ½·Ω·R²·ρφ is the matching mass flux (g/s) across the vertical
+    i.e. f = ⅔·ρφ·Ω·R³; the ½·Ω·R²·ρφ of docs/MODEL.md §10 is the matching mass flux (g/s) across the vertical
     line through the centre, ∫_{−R}^{0} ρφ·Ω·|y| dy, and Σ m·v_x is the x-integral of such fluxes.
 
     Expected values computed here, per stage:

@@ -1,4 +1,4 @@
-"""Split a run's samples and frames into its Ω stages (DESIGN §2 schedule) and decide completeness."""
+"""Split a run's samples and frames into its Ω stages (docs/MODEL.md §10 schedule) and decide completeness."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ def stage_duration_from_config(config: dict):
     """A function Ω ↦ scheduled stage duration (s) from the resolved config, or None if unknown.
 
     ``schedule.stage_time`` (s) when set and > 0, else ``schedule.stage_rotations``·2π/Ω (default
-    0.5 rotation, DESIGN §7) when the config has a ``[schedule]`` table.
+    0.5 rotation, docs/CONFIG.md) when the config has a ``[schedule]`` table.
     """
     sched = config.get("schedule") if isinstance(config, dict) else None
     if not isinstance(sched, dict):

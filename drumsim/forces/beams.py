@@ -1,4 +1,4 @@
-"""Beam links between triangles (paper Eqs. 8–19, DESIGN §1).
+"""Beam links between triangles (paper Eqs. 8–19, docs/MODEL.md §3).
 
 A link joins the centroids C_A, C_B of two bodies with ``per_link`` identical beams (their forces add,
 damping included). With d = (C_B − C_A)/L, n = ẑ × d and Θ_A, Θ_B the signed angles from d to the beam

@@ -1,4 +1,4 @@
-"""Triangle–triangle overlap contacts (paper Eq. 20, Fig. 2; DESIGN §1).
+"""Triangle–triangle overlap contacts (paper Eq. 20, Fig. 2; docs/MODEL.md §4).
 
 Two triangles of different grains (or a grain triangle and a wall triangle) that overlap repel with
 |F| = Y·Q, Q the overlap area (cm²), Y in g/(cm·s²), so F is in dyn (per cm of depth). The force is

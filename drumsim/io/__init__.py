@@ -1,4 +1,4 @@
-"""Run-directory writers (DESIGN §4): the H5MD trajectory and the checkpoint, both crash-safe."""
+"""Run-directory writers (docs/RUNDIR.md): the H5MD trajectory and the checkpoint, both crash-safe."""
 
 from drumsim.io.checkpoint import read_checkpoint, write_checkpoint
 from drumsim.io.h5md import TrajectoryWriter

@@ -273,7 +273,7 @@ class Stepper:
 
     def start(self, omega: float) -> None:
         """Start the Gear history at the current positions and velocities: r2 from the forces,
-        r3..r5 = 0 (DESIGN §1); driven wall bodies on the ring at its phase and ``omega``."""
+        r3..r5 = 0 (docs/MODEL.md §6); driven wall bodies on the ring at its phase and ``omega``."""
         f = self.evaluate(force_build=True).force.copy()
         half = 0.5 * self.dt * self.dt
         self.gear[2:] = 0.0

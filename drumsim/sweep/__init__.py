@@ -34,7 +34,7 @@ e.g. after a Slurm array) and ``point_fn`` (tests).
 Layout of ``DIR``::
 
     sweep.json                 the expanded points (id, overrides, params, seed)
-    points/<id>/               the run directory of each point (DESIGN §4) plus
+    points/<id>/               the run directory of each point (docs/RUNDIR.md) plus
         point.json             the point's id and overrides
         .sweep-status.json     running | failed | interrupted, exit code, error, host
         .sweep-ran             the run returned 0 (only the analysis is left)

@@ -122,7 +122,7 @@ def _check_schema(key: str, value: object, where: str, label: str) -> None:
 
 
 def load_sweep(path: str | os.PathLike) -> Sweep:
-    """Read and validate a sweep file (DESIGN §7). Every problem is an ``InputError`` with a one-line
+    """Read and validate a sweep file (docs/SWEEPS.md). Every problem is an ``InputError`` with a one-line
     message that names the file and the key."""
     p = Path(path)
     where = p.name

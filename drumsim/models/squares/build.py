@@ -1,6 +1,6 @@
 """Bodies, links and wall from a ``Config`` and a seeded generator (no I/O). CGS units.
 
-Squares model (paper §2–3, DESIGN §1): a grain of side P is cut by its diagonals into 4 triangles,
+Squares model (paper §2–3, docs/MODEL.md §2, §5): a grain of side P is cut by its diagonals into 4 triangles,
 bodies 4g..4g+3 counter-clockwise (bottom, right, top, left sides in the grain frame); neighbouring
 triangles are joined centroid to centroid by a link of ``per_link`` beams of rest length P·√2/3.
 
