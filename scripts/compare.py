@@ -173,11 +173,11 @@ def plot(summaries: dict, path: Path):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=130)
+    from drumsim.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:   # the temporary name ends in .tmp: say the format
+        fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
-    tmp.replace(path)
 
 
 def main(argv=None) -> int:
