@@ -1,4 +1,4 @@
-"""Command line (DESIGN §5): ``drumsim run | analyze | sweep | config | configs``.
+"""Command line (docs/CLI.md): ``drumsim run | analyze | sweep | config | configs``.
 
 Exit codes: 0 done; 1 the run failed (after a checkpoint); 2 bad input (one line on stderr, no
 traceback); 75 interrupted by SIGINT/SIGTERM after a checkpoint.

@@ -12,7 +12,7 @@ Two builds: ``advance_serial`` adds every pair's and link's force straight into 
 over Numba's threads and then gathers them per body through CSR indices in a fixed order, so no
 parallel loop scatters into shared arrays and the sums do not depend on the number of threads. The
 two agree to round-off. The parallel kernels are distinct functions from the serial ones because
-Numba's disk cache can hand a ``parallel=True`` build the serial code of the same function (DESIGN §3).
+Numba's disk cache can hand a ``parallel=True`` build the serial code of the same function (docs/ARCHITECTURE.md, "Pitfalls").
 
 Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
 

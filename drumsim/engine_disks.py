@@ -8,7 +8,7 @@ function per item makes Numba reference-count them. ``advance_disks_serial`` add
 spring's force straight into ``force`` in the canonical pair order; ``advance_disks_parallel``
 computes per-pair and per-spring rows over Numba's threads and gathers them per body through the
 CSR indices in a fixed order (no parallel loop scatters; the sums do not depend on the thread
-count). The two agree to round-off. The parallel kernels are distinct functions (DESIGN §3).
+count). The two agree to round-off. The parallel kernels are distinct functions (docs/ARCHITECTURE.md, "Pitfalls").
 
 Contact law: paper Eqs. 2–6 with m_eff = 1/(1/m_a + 1/m_b), so a driven wall disk (inverse mass 0)
 gives m_eff = m of the grain disk (``forces.disks.disk_wall_force``). Wall disks move with the ring

@@ -1,4 +1,4 @@
-"""Progress and the end-of-run summary (DESIGN §5): a rich bar on a terminal, plain lines when not
+"""Progress and the end-of-run summary (docs/CLI.md): a rich bar on a terminal, plain lines when not
 a terminal, nothing with ``--quiet``; and ``RUN/log.txt`` (``RunLog``), which gets every line the
 console shows (the plain progress lines even under a bar or ``--quiet``), every warning and the
 final lines, each with its UTC time. Reporting never touches the simulation state."""

@@ -1,4 +1,4 @@
-"""A run from a configuration to a run directory (DESIGN §4, §5): the loop around ``Simulation``
+"""A run from a configuration to a run directory (docs/RUNDIR.md, docs/CLI.md): the loop around ``Simulation``
 that takes samples and frames, writes checkpoints, watches for blow-ups and for SIGINT/SIGTERM.
 
 The loop advances in chunks that end exactly on the next event (sample, frame, checkpoint, stage
@@ -9,7 +9,6 @@ checkpoint ends bit-identical to one that never stopped.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import shutil
@@ -23,27 +22,15 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import Config, config_from_text, load_config
+from .config import Config, load_config
 from .errors import EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Interrupted, RunFailed
-from .io.rundir import RunLock, ensure_space, existing_outputs, fault, remove_leftovers, remove_outputs
+from .io.rundir import (CHECKPOINT, RunLock, config_hash, ensure_space, existing_outputs, fault, read_run_config,
+                         remove_leftovers, remove_outputs)
 from .observables import NAMES, SHAPES, UNITS
+from .io.atomic import atomic_write_text
 from .provenance import RUN_JSON, author, build_provenance, describe, new_record, run_record, utc_now
 
-CHECKPOINT = "checkpoint.h5"
 FAILED_STATE = "failed-state.h5"
-
-
-def _atomic_text(path: Path, text: str):
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _config_hash(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class _Signals:
@@ -87,7 +74,7 @@ class Run:
         parallel = None
         if resume:
             arrays, attrs = read_checkpoint(run_dir / CHECKPOINT)
-            if attrs.get("config_hash") != _config_hash(cfg.to_toml()):
+            if attrs.get("config_hash") != config_hash(cfg.to_toml()):
                 raise InputError(f"{run_dir / CHECKPOINT} belongs to a different configuration than "
                                  f"{run_dir / 'config.toml'}")
             # the one-thread and the parallel kernels sum forces in different orders: keep the one
@@ -166,7 +153,7 @@ class Run:
 
         sim = self.sim
         attrs = {"step": int(sim.step), "time": float(sim.time), "n_segments": int(self.n_segments),
-                 "config_hash": _config_hash(self.cfg.to_toml()), "threads": int(sim.threads),
+                 "config_hash": config_hash(self.cfg.to_toml()), "threads": int(sim.threads),
                  "parallel": bool(sim.parallel),
                  "seed": int(self.cfg["seed"]), "done": bool(done), "drumsim_version": __version__,
                  "settle_steps": -1 if sim.settle_steps is None else int(sim.settle_steps),
@@ -264,20 +251,6 @@ def _check_run_dir(run_dir: Path):
             break
 
 
-def read_run_config(run_dir: Path) -> Config:
-    """The resolved config.toml of a run directory, validated (exit 2 and one line when it is not)."""
-    cfile = run_dir / "config.toml"
-    try:
-        text = cfile.read_text(encoding="utf-8")
-        return config_from_text(text)
-    except InputError as exc:
-        raise InputError(f"{cfile}: {exc}") from None
-    except (UnicodeDecodeError, ValueError) as exc:   # tomllib.TOMLDecodeError is a ValueError
-        raise InputError(f"{cfile} is not a valid drumsim config ({str(exc).splitlines()[0]})") from None
-    except OSError as exc:
-        raise InputError(f"{cfile}: unreadable ({exc.strerror})") from None
-
-
 def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool = False) -> tuple[Config, Path]:
     """Validate everything that can be validated before any file is written."""
     run_dir = Path(run_dir)
@@ -334,7 +307,7 @@ def finish_consolidation(run: "Run") -> str | None:
 
 def _write_record(run_dir: Path, record: dict) -> None:
     """RUN/run.json, atomically (tmp + fsync + rename + directory fsync)."""
-    _atomic_text(run_dir / RUN_JSON, json.dumps(record, indent=2) + "\n")
+    atomic_write_text(run_dir / RUN_JSON, json.dumps(record, indent=2) + "\n")
     fd = os.open(run_dir, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -347,7 +320,7 @@ def _start_record(run: Run, resume: bool, source) -> dict:
     existing one with a ``resume`` entry appended (every invocation's provenance is kept)."""
     sim = run.sim
     prov = build_provenance(seed=int(run.cfg["seed"]), threads=int(sim.threads), parallel=bool(sim.parallel),
-                            config_hash=_config_hash(run.cfg.to_toml()))
+                            config_hash=config_hash(run.cfg.to_toml()))
     prov.update(start_step=int(sim.step), start_time=float(sim.time))
     if not resume:
         rec = new_record(run.dir, prov, source=source.record if source is not None else None)
@@ -442,7 +415,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             reporter.message(f"from {r['run']} at t = {r['time']:.6g} s (step {r['step']}): {what}; "
                              f"settling skipped")
         if not resume:
-            _atomic_text(run_dir / "config.toml", cfg.to_toml())
+            atomic_write_text(run_dir / "config.toml", cfg.to_toml())
         else:
             from .io.checkpoint import kept_checkpoints
 

@@ -1,4 +1,4 @@
-"""``Simulation``: the engine behind the CLI, for notebooks, tests and benchmarks (DESIGN §6).
+"""``Simulation``: the engine behind the CLI, for notebooks, tests and benchmarks (docs/API.md).
 
     sim = drumsim.Simulation.from_config("configs/paper.toml", overrides={"grains.fill": 0.3})
     sim.bodies.mass, sim.state.position, sim.forces(), sim.run(steps=1000), sim.time, sim.step
@@ -120,7 +120,7 @@ class Simulation:
         from pathlib import Path
 
         from .io.checkpoint import read_checkpoint
-        from .runner import CHECKPOINT, read_run_config
+        from .io.rundir import CHECKPOINT, read_run_config
 
         run_dir = Path(run_dir)
         cfg = read_run_config(run_dir)
@@ -183,7 +183,7 @@ class Simulation:
         return getattr(self.stepper, name)
 
     def _start_gear(self):
-        """r2 from the forces at the current positions and velocities; r3..r5 = 0 (DESIGN §1)."""
+        """r2 from the forces at the current positions and velocities; r3..r5 = 0 (docs/MODEL.md §6)."""
         self.stepper.start(segment_at(self.schedule, self.step).omega)
 
     # ---------------------------------------------------------------- API
@@ -356,7 +356,7 @@ class Simulation:
                                      + self.cfg["schedule.omega_max"] * R)
 
     def measure(self):
-        """Observables of the current state: dict name → value (DESIGN §4), and the largest distance
+        """Observables of the current state: dict name → value (docs/RUNDIR.md), and the largest distance
         of a grain body from the centre (cm)."""
         out = np.zeros(12)
         # contacts, beam energies and the ring's torque at this (corrected) state, in the API's

@@ -95,7 +95,7 @@ def _read_frame(path: Path, t: float, frame_interval: float, where: str, kept: s
 def read_source(spec: str) -> SourceState:
     """Resolve ``--from RUN[:TIME]`` into the state to start from (raises InputError, one line)."""
     from .io.checkpoint import kept_checkpoints, read_checkpoint
-    from .runner import CHECKPOINT, _config_hash, read_run_config
+    from .io.rundir import CHECKPOINT, config_hash as _config_hash, read_run_config
 
     run_dir, t = parse_from(spec)
     where = f"--from {spec}"

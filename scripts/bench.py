@@ -20,7 +20,7 @@ A round times every case on each ``--threads`` count (each a fresh process, so t
 count is set before it starts; wall-clock over ``steps`` steps after 200 warm steps) and then runs
 the peer once, so that both meet the same machine (identical runs on the 2-vCPU machine this was
 written on differ by 20–30 % minutes apart). Reported: per round the ratio drumsim / peer; per case
-the best and the median round, and the BENCH lines (DESIGN §7, docs/PERFORMANCE.md) with N, δt,
+the best and the median round, and the BENCH lines (docs/CLI.md "BENCH lines", docs/PERFORMANCE.md) with N, δt,
 steps/s, triangle- (or particle-) steps/s and ns per triangle-step (bodies of the grains only, as the
 peers count).
 
@@ -91,11 +91,13 @@ def case_simulation(name: str, threads: int = 1):
     from drumsim.simulation import Simulation
 
     c = CASES[name]
-    cfg = load_config(ROOT / "configs" / c["config"], c["over"])
-    # the state depends on the physics and the schedule, not on output or run settings
-    phys = sorted((k, repr(v)) for k, v in cfg.flat().items() if not k.startswith(("output.", "run.")))
-    key = hashlib.sha256(repr(phys).encode()).hexdigest()[:16]
-    path = CACHE / f"{name}-{key}.npz"
+    config = ROOT / "configs" / c["config"]
+    cfg = load_config(config, c["over"])
+    # keyed by the case (the config file and the overrides), not by the code: so that an older
+    # checkout of drumsim can be timed on the same state (profile_step.py, "before" figures);
+    # remove the cache after a change to how scenarios are built
+    text = config.read_text() + json.dumps(c["over"], sort_keys=True)
+    path = CACHE / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.npz"
     sim = Simulation(cfg, threads=threads, parallel=threads > 1)
     if path.exists():
         z = np.load(path)

@@ -106,7 +106,9 @@ def main():
     else:
         sim, _ = case_simulation(args.case, args.threads)
         label = f"case {args.case}"
-    st = sim.stepper          # the squares model's arrays (drumsim/models/squares/step.py)
+    # the squares model's arrays (drumsim/models/squares/step.py); a drumsim from before the model
+    # registry (commit ec7de82 and older) kept them on the Simulation itself: the "before" figures
+    st = getattr(sim, "stepper", sim)
     b = st.nb
     reps = args.reps
     steps0, builds0 = sim.step, int(b.nl_int[2])
@@ -161,8 +163,12 @@ def main():
                      f"pair) + SIMD kernel and sums {t_pairs - t_gather:.1f} µs; the kernel takes {ns:.1f} ns per "
                      f"box-passing pair")
     npass = _box_pass(b.pairs, npairs, st.box)
-    ev = st.evaluate(force_build=False)
-    nover = int((ev.pair_out[:ev.n_pairs, 4] > 0).sum())
+    if hasattr(st, "evaluate"):
+        ev = st.evaluate(force_build=False)
+        nover = int((ev.pair_out[:ev.n_pairs, 4] > 0).sum())
+    else:
+        sim._evaluate(force_build=False)
+        nover = int((sim.nb_api.pair_out[:int(sim.nb_api.nl_int[0]), 4] > 0).sum())
     grains = int((st.grain >= 0).sum())
     print(f"{label}: {sim.n} bodies ({grains} in grains), {len(st.link_ij)} links, listed pairs {npairs}, "
           f"box-pass {npass}, overlapping {nover}; δt = {st.dt:g} s; {'CPU' if args.cpu_time else 'wall'} time, "

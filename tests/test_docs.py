@@ -83,11 +83,7 @@ def test_the_example_of_api_md_runs(tmp_path):
 
 # Files being edited elsewhere when the citations moved to docs/: their citations of the design
 # notes go when that work lands (the lead has the replacements). No other file may cite them.
-PENDING = {
-    "drumsim/cli.py", "drumsim/simulation.py", "drumsim/progress.py", "drumsim/engine.py",
-    "drumsim/runner.py", "drumsim/io/h5md.py", "drumsim/io/rundir.py", "drumsim/io/checkpoint.py",
-    "drumsim/analysis/pipeline.py", "drumsim/engine_disks.py", "scripts/bench.py", "docs/FIDELITY.md",
-}
+PENDING: set[str] = set()   # every citation now points into docs/
 
 
 def test_nothing_cites_the_design_notes_the_repository_does_not_hold():

@@ -212,12 +212,13 @@ def test_resume_with_another_config_is_refused(tmp_path):
 def test_a_bad_state_never_replaces_the_last_good_checkpoint(tmp_path):
     from drumsim.config import load_config
     from drumsim.errors import RunFailed
-    from drumsim.runner import Run, _atomic_text
+    from drumsim.io.atomic import atomic_write_text
+    from drumsim.runner import Run
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     cfg = load_config(TINY, dict(TINY_SCHEDULE))
-    _atomic_text(run_dir / "config.toml", cfg.to_toml())
+    atomic_write_text(run_dir / "config.toml", cfg.to_toml())
     run = Run(cfg, run_dir, resume=False, threads=1, progress=None)
     run.open_writer()
     run.sim.run(steps=1000)

@@ -1,4 +1,4 @@
-"""``analyze_run``: every measurement of DESIGN §2 on a run directory, the summary, tables and figures."""
+"""``analyze_run``: every measurement of docs/MODEL.md §10 on a run directory, the summary, tables and figures."""
 
 from __future__ import annotations
 

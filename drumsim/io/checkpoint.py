@@ -1,57 +1,21 @@
-"""Atomic checkpoint files (DESIGN §4) and the atomic HDF5 write that every drumsim output uses.
+"""Atomic checkpoint files (docs/RUNDIR.md, "checkpoint.h5") and the atomic HDF5 write that every drumsim output uses.
 
 A checkpoint is an HDF5 file of plain datasets (stored bit for bit: no filters, no conversion) plus
 scalar root attributes, tagged with `format = "drumsim-checkpoint"` and `version = 1`.
 """
 
-import contextlib
 import os
 
 import h5py
 import numpy as np
 
 from drumsim.errors import InputError
+from drumsim.io.atomic import atomic_h5_file, fsync_path  # noqa: F401  (atomic_h5_file: old import path)
 
 FORMAT = "drumsim-checkpoint"
 VERSION = 1
 _RESERVED = ("format", "version")
 _SCALAR_TYPES = (bool, int, float, str, np.bool_, np.integer, np.floating)
-
-
-def _fsync_path(path):
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-@contextlib.contextmanager
-def atomic_h5_file(path, fault_point=None):
-    """Yield an `h5py.File` open for writing at `path + ".tmp"`; on success move it onto `path`.
-
-    The temporary file is closed, fsynced and `os.replace`d onto `path`, then the directory is
-    fsynced. A kill at any moment leaves either the old `path` or the new one, never a partial
-    file; only the `.tmp` can be partial, and the next write truncates it. If the body raises,
-    the `.tmp` is removed and `path` is untouched.
-    """
-    path = os.fspath(path)
-    tmp = path + ".tmp"
-    f = h5py.File(tmp, "w")  # "w" truncates a stale .tmp left by a killed writer
-    try:
-        yield f
-    except BaseException:
-        f.close()
-        os.unlink(tmp)
-        raise
-    # Closing writes the last metadata, so fsync after close covers the whole file.
-    f.close()
-    _fsync_path(tmp)
-    if fault_point:
-        from .rundir import fault
-        fault(fault_point)
-    os.replace(tmp, path)
-    _fsync_path(os.path.dirname(os.path.abspath(path)))
 
 
 def write_checkpoint(path, arrays, attrs, units=None):
@@ -171,9 +135,9 @@ def keep_checkpoint(path, run_dir, step: int, keep: int) -> None:
         import shutil
 
         shutil.copyfile(path, tmp)
-        _fsync_path(tmp)
+        fsync_path(tmp)
     os.replace(tmp, final)
     kept = kept_checkpoints(run_dir)
     for _, old in kept[:max(0, len(kept) - int(keep))]:
         os.unlink(old)
-    _fsync_path(d)
+    fsync_path(d)

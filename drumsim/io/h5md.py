@@ -1,4 +1,4 @@
-"""Segmented, crash-safe H5MD 1.1 trajectory writer (DESIGN §4, run directory).
+"""Segmented, crash-safe H5MD 1.1 trajectory writer (docs/RUNDIR.md).
 
 While a run goes, every `commit()` writes the frames and samples buffered since the last one as a
 new, never-modified segment file `RUN/segments/seg-NNNNNN.h5`, then rebuilds `RUN/trajectory.h5`:

@@ -24,10 +24,11 @@ import signal
 import socket
 from pathlib import Path
 
+from ..config import Config, config_from_text
 from ..errors import InputError, RunFailed
 
 LOCK_NAME = ".drumsim.lock"
-# what `drumsim run` and `drumsim analyze` write in RUN/ (DESIGN §4 and docs/RELIABILITY.md)
+# what `drumsim run` and `drumsim analyze` write in RUN/ (docs/RUNDIR.md and docs/RELIABILITY.md)
 OUTPUTS = ("config.toml", "trajectory.h5", "checkpoint.h5", "failed-state.h5", "segments", "analysis",
            "trajectory.xdmf", "trajectory-polygons.h5", "log.txt", "run.json", "checkpoints")
 # room kept free beyond a write's own size (bytes): HDF5 metadata, the directory, other writers
@@ -150,3 +151,27 @@ def fault(point: str) -> None:
     step when the environment variable DRUMSIM_FAULT names it. A no-op otherwise."""
     if os.environ.get("DRUMSIM_FAULT") == point:
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+CHECKPOINT = "checkpoint.h5"   # RUN/checkpoint.h5: the state --resume, --from and from_run start from
+
+
+def config_hash(text: str) -> str:
+    """The hash of a run's resolved config.toml (run.json, checkpoints, --from provenance)."""
+    import hashlib
+
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def read_run_config(run_dir: Path) -> Config:
+    """The resolved config.toml of a run directory, validated (exit 2 and one line when it is not)."""
+    cfile = Path(run_dir) / "config.toml"
+    try:
+        text = cfile.read_text(encoding="utf-8")
+        return config_from_text(text)
+    except InputError as exc:
+        raise InputError(f"{cfile}: {exc}") from None
+    except (UnicodeDecodeError, ValueError) as exc:   # tomllib.TOMLDecodeError is a ValueError
+        raise InputError(f"{cfile} is not a valid drumsim config ({str(exc).splitlines()[0]})") from None
+    except OSError as exc:
+        raise InputError(f"{cfile}: unreadable ({exc.strerror})") from None
