@@ -436,7 +436,13 @@ def resolve(cfg: Config) -> Config:
     run records in its config.toml."""
     if cfg["drum.wall_elements"] == "auto":
         from .models import get
-        return cfg.with_overrides({"drum.wall_elements": get(cfg["grains.shape"]).wall_elements(cfg)})
+        n = get(cfg["grains.shape"]).wall_elements(cfg)
+        hi = KEYS["drum.wall_elements"].hi
+        if n > hi:   # say which key the user set: the drum's size, not the count left on "auto"
+            raise InputError(f"config key 'drum.diameter' = {cfg['drum.diameter']:g} cm needs {n} wall elements of "
+                             f"drum.wall_size = {cfg['drum.wall_size']:g} cm (drum.wall_elements = \"auto\"); at most "
+                             f"{hi:g}: a smaller drum or larger wall elements")
+        return cfg.with_overrides({"drum.wall_elements": n})
     if cfg["time.dt"] == "auto":
         from .stability import auto_dt
         flat = cfg.flat()

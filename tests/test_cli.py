@@ -250,10 +250,11 @@ def test_config_prints_every_key_full_width_when_piped():
     from drumsim.config import KEYS
     r = run_cli("config")
     assert r.returncode == 0, r.stderr
-    rows = [line.split() for line in r.stdout.splitlines() if line.strip()]
+    lines = [line for line in r.stdout.splitlines() if line.strip()]
     for dotted, key in KEYS.items():
-        row = next(x for x in rows if x[0] == dotted)
-        assert key.unit in row and key.doc.endswith(" ".join(row[-len(key.doc.split()):])), dotted
+        line = next(x for x in lines if x.split()[0] == dotted)
+        row = line.split()
+        assert f" {key.unit} " in line and key.doc.endswith(" ".join(row[-len(key.doc.split()):])), dotted
     assert any(len(line) > 120 for line in r.stdout.splitlines())         # not cut at 80 columns
 
 

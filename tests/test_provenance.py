@@ -3,7 +3,6 @@
 and the run id in the figures' corner."""
 
 import datetime
-import io
 import json
 import re
 import subprocess
@@ -151,17 +150,17 @@ def test_figures_carry_the_run_id(made):
         assert Image.open(png).info.get("Source") == f"drumsim run {rid}", png.name
 
 
-def test_the_run_id_is_drawn_in_the_corner():
+def test_the_run_id_is_drawn_in_the_corner(tmp_path):
     from PIL import Image
 
     from drumsim.analysis import plots
 
     def render(run_id):
-        buf = io.BytesIO()
+        path = tmp_path / f"fig-{run_id}.png"
         fig = plots._figure(4.0, 3.0)
         fig.add_subplot().plot([0, 1], [0, 1])
-        plots._save(fig, _Sink(buf), run_id)
-        return np.asarray(Image.open(io.BytesIO(buf.getvalue())).convert("L"), dtype=int)
+        plots._save(fig, path, run_id)
+        return np.asarray(Image.open(path).convert("L"), dtype=int)
 
     bare, marked = render(None), render("run-20261215T000000Z")
     h, w = bare.shape
@@ -169,28 +168,6 @@ def test_the_run_id_is_drawn_in_the_corner():
     assert (bare[corner] != marked[corner]).sum() > 20        # ink in the bottom-right corner
     rest = (slice(0, int(0.85 * h)), slice(None))
     assert np.array_equal(bare[rest], marked[rest])          # and nowhere else
-
-
-class _Sink:
-    """A path stand-in for plots._save: atomic_write_bytes(path, data) gets this; capture the bytes."""
-
-    def __init__(self, buf):
-        self.buf = buf
-
-
-@pytest.fixture(autouse=True)
-def _capture_atomic_write(monkeypatch):
-    from drumsim.analysis import pipeline
-
-    real = pipeline.atomic_write_bytes
-
-    def write(path, data):
-        if isinstance(path, _Sink):
-            path.buf.write(data)
-        else:
-            real(path, data)
-
-    monkeypatch.setattr(pipeline, "atomic_write_bytes", write)
 
 
 def test_python_warnings_during_a_run_go_to_the_log(tmp_path, monkeypatch):

@@ -321,7 +321,7 @@ def test_a_signal_to_the_sweep_alone_stops_its_workers_with_checkpoints(tmp_path
 
 @pytest.mark.parametrize("sets, words", [
     (["contact.Y=0"], ["contact.Y", "> 0"]),
-    (["drum.diameter=1e6"], ["grains.fill", "drum.diameter", "at most"]),
+    (["drum.diameter=1e6"], ["drum.diameter", "wall elements", "at most"]),
     (["drum.wall_size=1e300"], ["drum.wall_size", "drum.diameter/4"]),
     (["grains.n_grains=1000000000000"], ["grains.n_grains", "<="]),
     (["beams.I=1e300"], ["stability analysis", "beams.I"]),
