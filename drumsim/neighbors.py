@@ -5,9 +5,9 @@ come within ``skin`` cm of each other, the bodies belong to different grains, an
 wall bodies (grain −1). The list is rebuilt when some body has moved more than skin/2 since the
 build, so every pair that can touch before the next rebuild is in it.
 
-The order of the pairs (build_pairs) is a function of the build positions and the grid alone, so a
-run resumed from a checkpoint (which stores those positions) rebuilds exactly the same list: this
-is what makes resumed runs bit-identical.
+Pairs come out sorted by (i, j). The order is a function of the build positions alone, so a run
+resumed from a checkpoint (which stores those positions) rebuilds exactly the same list: this is
+what makes resumed runs bit-identical.
 """
 
 import numpy as np
@@ -32,9 +32,8 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
     A counting sort puts the bodies of each cell next to each other (in increasing index order), so
     the three cells of a neighbouring row are one contiguous run of the sorted array.
 
-    The pairs come out grouped by the body whose half shell found them (bodies in index order),
-    each group sorted by the partner's index, every pair written (smaller, larger index). The order
-    is a function of the positions and the grid alone.
+    The pairs come out sorted by (i, j), i < j: the order depends on the set of pairs alone, not
+    on the grid or on when the list was built.
     """
     n = pos.shape[0]
     cap = pairs.shape[0]
@@ -56,6 +55,13 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
     for c in range(nc, 0, -1):
         cell_start[c] = cell_start[c - 1]
     cell_start[0] = 0
+    # the half shell finds the pairs in an order that depends on the cells (which of the two bodies
+    # finds a pair); they go into ``found`` first and are then put in the canonical order: sorted
+    # by (i, j), i < j, whatever the grid and the time of the build. The observables' own pair
+    # list is built at other steps than the run's, and a sum over the same overlapping pairs must
+    # not depend on which list holds them (resumed runs are bit-identical, observables included).
+    found = np.empty((cap, 2), dtype=np.int64)
+    first = np.zeros(n + 1, dtype=np.int64)
     count = 0
     for i in range(n):
         c = tmp[i]
@@ -65,7 +71,6 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
         yi = pos[i, 1]
         ri = rb[i] + skin
         gi = grain[i]
-        m = 0
         # half shell: i's own cell (partners j > i), the cell to its right and the three cells of
         # the row above (every body): each pair of bodies is met once, from the one whose half
         # shell holds the other, and half the cells of a full 3 × 3 search are left out
@@ -90,24 +95,30 @@ def build_pairs(pos, rb, grain, skin, lo, cell, ncell, cell_start, cell_next, tm
                     dy = pos[j, 1] - yi
                     r = ri + rb[j]
                     if dx * dx + dy * dy < r * r:
-                        if count + m < cap:
-                            pairs[count + m, 1] = j
-                        m += 1
-        # insertion sort of i's partners: one order whatever the order the cells were visited in
-        if count + m <= cap:
-            for a in range(count + 1, count + m):
-                v = pairs[a, 1]
-                b = a - 1
-                while b >= count and pairs[b, 1] > v:
-                    pairs[b + 1, 1] = pairs[b, 1]
-                    b -= 1
-                pairs[b + 1, 1] = v
-            # each pair as (smaller index, larger index)
-            for a in range(count, count + m):
-                j = pairs[a, 1]
-                pairs[a, 0] = min(i, j)
-                pairs[a, 1] = max(i, j)
-        count += m
+                        if count < cap:
+                            found[count, 0] = min(i, j)
+                            found[count, 1] = max(i, j)
+                            first[min(i, j) + 1] += 1
+                        count += 1
+    if count > cap:
+        return count
+    # counting sort by the first body, then each body's partners by insertion sort (a handful)
+    for i in range(n):
+        first[i + 1] += first[i]
+    fill = first[:n].copy()
+    for k in range(count):
+        a = found[k, 0]
+        pairs[fill[a], 0] = a
+        pairs[fill[a], 1] = found[k, 1]
+        fill[a] += 1
+    for i in range(n):
+        for a in range(first[i] + 1, first[i + 1]):
+            v = pairs[a, 1]
+            b = a - 1
+            while b >= first[i] and pairs[b, 1] > v:
+                pairs[b + 1, 1] = pairs[b, 1]
+                b -= 1
+            pairs[b + 1, 1] = v
     return count
 
 

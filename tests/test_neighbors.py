@@ -59,16 +59,11 @@ def test_build_pairs_equals_brute_force(seed):
     ref = brute_force_pairs(pos, rb, grain, skin)
     own = own_reference(pos, rb, grain, skin)
     assert count > 0
-    # the half-shell search lists the pairs grouped by the body that found them: the same set
-    srt = got[np.lexsort((got[:, 1], got[:, 0]))]
-    assert np.array_equal(srt, ref)
-    assert np.array_equal(srt, own)
-    # each pair once, as (smaller, larger), exclusions
-    key = srt[:, 0] * n + srt[:, 1]
+    assert np.array_equal(got, ref)
+    assert np.array_equal(got, own)
+    # canonical order, no duplicates, exclusions
+    key = got[:, 0] * n + got[:, 1]
     assert np.all(np.diff(key) > 0) and np.all(got[:, 0] < got[:, 1])
-    # the order depends on the input alone
-    count2, pairs2 = build(pos.copy(), rb.copy(), grain.copy(), skin, R)
-    assert count2 == count and np.array_equal(pairs2[:count2], got)
     assert not np.any(grain[got[:, 0]] == grain[got[:, 1]])
     assert not np.any((grain[got[:, 0]] == -1) & (grain[got[:, 1]] == -1))
 
