@@ -163,30 +163,28 @@ def bench_line(r: dict) -> str:
 
 
 def peer_args(name: str, steps: int) -> list[str]:
-    """The peer's command-line arguments for the same drum, grains, density and δt as case ``name``."""
+    """The peer's command-line arguments for the same drum, grains, density and δt as case ``name``
+    (as drumsim resolves its config: "auto" values included)."""
     c = CASES[name]
-    o = c["over"]
-    dt = r_dt(name)
-    density = o.get("grains.density", 4.0 if c["shape"] == "squares" else 1.0)
-    args = ["--shape", c["peer"], "--N", str(o["grains.n_grains"]), "--steps", str(steps), "--omega", str(OMEGA),
-            "--dt", f"{dt:g}", "--drum-d", str(o.get("drum.diameter", D0)),
+    cfg = case_config(name)
+    dt = cfg["time.dt"]
+    return ["--shape", c["peer"], "--N", str(cfg["grains.n_grains"]), "--steps", str(steps), "--omega", str(OMEGA),
+            "--dt", f"{dt:g}", "--drum-d", f"{cfg['drum.diameter']:g}", "--density", f"{cfg['grains.density']:g}",
+            "--dmin", f"{cfg['grains.size_min']:g}", "--dmax", f"{cfg['grains.size_max']:g}",
             "--settle-steps", str(int(round(0.3 / dt))), "--spinup-time", "0.02"]
-    if c["shape"] == "squares":
-        args += ["--density", f"{density:g}"]
-    return args
 
 
-_DT = {}
+_CFG = {}
 
 
-def r_dt(name: str) -> float:
-    """δt of case ``name`` as drumsim resolves it ("auto" included)."""
-    if name not in _DT:
+def case_config(name: str):
+    """The resolved drumsim config of case ``name``."""
+    if name not in _CFG:
         sys.path.insert(0, str(ROOT))
         from drumsim.config import load_config
         c = CASES[name]
-        _DT[name] = load_config(ROOT / "configs" / c["config"], c["over"])["time.dt"]
-    return _DT[name]
+        _CFG[name] = load_config(ROOT / "configs" / c["config"], c["over"])
+    return _CFG[name]
 
 
 def run_peer(name: str, steps: int) -> dict | None:
