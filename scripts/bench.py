@@ -110,7 +110,8 @@ def case_simulation(name: str, threads: int = 1):
     sim.run(steps=int(round(SPINUP / sim.dt)))            # turning before the timed steps
     CACHE.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, step=sim.step, settle_steps=sim.settle_steps, **sim.checkpoint_arrays())
+    settled = -1 if sim.settle_steps is None else sim.settle_steps   # None: a fixed-time settle
+    np.savez(tmp, step=sim.step, settle_steps=settled, **sim.checkpoint_arrays())
     tmp.replace(path)
     return sim, time.perf_counter() - t0
 
