@@ -101,8 +101,10 @@ def case_simulation(name: str, threads: int = 1):
     sim = Simulation(cfg, threads=threads, parallel=threads > 1)
     if path.exists():
         z = np.load(path)
-        sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]), int(z["settle_steps"]))
-        return sim, 0.0
+        if z["settle_steps"].dtype != object:          # (a file of an older bench: made again)
+            sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]),
+                        int(z["settle_steps"]))
+            return sim, 0.0
     t0 = time.perf_counter()
     # settle: until at rest (settle_steps is set then), or the fixed time (the settle segment's end)
     while sim.settle_steps is None and sim.step < sim.schedule[0].end:
@@ -229,7 +231,11 @@ def main(argv=None):
         peer_name = f"lammps-{CASES[name]['peer']}"
         rounds = []
         for k in range(a.rounds):
-            res = {t: bench_case(name, t, steps) for t in a.threads}
+            try:
+                res = {t: bench_case(name, t, steps) for t in a.threads}
+            except RuntimeError as exc:   # one case failing does not lose the others' figures
+                print(f"# {name}: {exc}", flush=True)
+                break
             peer = None if a.no_peer else run_peer(name, steps)
             rounds.append((res, peer))
             msg = ", ".join(f"threads={t} {r['steps_per_s']:.0f}" for t, r in res.items())
@@ -237,6 +243,8 @@ def main(argv=None):
                 msg += f"; {peer_name} {peer['steps_per_s']:.0f}; ratios " + ", ".join(
                     f"{r['steps_per_s'] / peer['steps_per_s']:.2f}" for r in res.values())
             print(f"# round {k + 1} {name}: {msg}", flush=True)
+        if not rounds:
+            continue
         for t in a.threads:
             runs = [rd[0][t] for rd in rounds]
             best = max(runs, key=lambda r: r["steps_per_s"])
@@ -258,6 +266,13 @@ def main(argv=None):
             lines.append(bp["line"])
             summary.append({"case": name, "peer": peer_name, "best": bp["steps_per_s"],
                             "median": statistics.median(p["steps_per_s"] for p in peers)})
+        _print_summary([r for r in summary if r["case"] == name], lines[-len(a.threads) - (1 if peers else 0):])
+    print("# all cases:")
+    _print_summary(summary, lines)
+
+
+def _print_summary(summary: list, lines: list) -> None:
+    """The table of best and median rounds, ratios, and the BENCH/PEER lines."""
     print("# case      threads  δt (s)   steps/s best  median   ns/body-step  vs peer (same-round median, best/best)"
           "  vs 1 thread")
     for r in summary:
@@ -269,7 +284,7 @@ def main(argv=None):
         print(f"# {r['case']:9s} {r['threads']:7d}  {r['dt']:.2g}  {r['best']:9.0f} {r['median']:9.0f}"
               f"  {r['ns_per_body_step']:12.1f}   {ratio:>22s}   {vs1}")
     for ln in lines:
-        print(ln)
+        print(ln, flush=True)
 
 
 def _git() -> str:
