@@ -101,10 +101,8 @@ def case_simulation(name: str, threads: int = 1):
     sim = Simulation(cfg, threads=threads, parallel=threads > 1)
     if path.exists():
         z = np.load(path)
-        if z["settle_steps"].dtype != object:          # (a file of an older bench: made again)
-            sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]),
-                        int(z["settle_steps"]))
-            return sim, 0.0
+        sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]), int(z["settle_steps"]))
+        return sim, 0.0
     t0 = time.perf_counter()
     # settle: until at rest (settle_steps is set then), or the fixed time (the settle segment's end)
     while sim.settle_steps is None and sim.step < sim.schedule[0].end:
