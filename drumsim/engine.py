@@ -84,6 +84,12 @@ STATUS_OVERFLOW = 1
 # the parallel step's force lanes (advance_parallel), each with its own buffer and scratch slot:
 # the sums depend on this number, not on the thread count
 LANES = 4
+# up to this many listed pairs the box test is a branch (gather_pair_block_branchy): the branch
+# predictor learns its outcomes, which change little from one step to the next; beyond, it cannot,
+# and the branch-free compaction (gather_pair_block) is faster. Measured on the 2-vCPU Xeon of
+# docs/PERFORMANCE.md between 6,000 (branch 4.9, compaction 5.8 ns per pair) and 26,000 pairs
+# (8.8 against 6.0). The two give the same blocks, so the choice changes no result.
+PREDICTABLE_PAIRS = 12_000
 
 
 @njit(cache=True)
@@ -179,6 +185,41 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
 
 
 @njit(cache=True)
+def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
+    """``gather_pair_block`` with the box test as a branch: the same block, bit for bit. Faster
+    while the pair list is short enough for the branch predictor to learn the test's outcomes from
+    one step to the next (they change little between steps); see PREDICTABLE_PAIRS."""
+    C = SOA_STRIDE
+    m = 0
+    for k in range(lo, hi):
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        if (box[a, 2] > box[b, 3] or box[b, 2] > box[a, 3] or box[a, 4] > box[b, 5]
+                or box[b, 4] > box[a, 5]):
+            continue
+        cand[m] = k
+        X[m] = wv[a, 0, 0]
+        X[C + m] = wv[a, 0, 1]
+        X[2 * C + m] = wv[a, 1, 0]
+        X[3 * C + m] = wv[a, 1, 1]
+        X[4 * C + m] = wv[a, 2, 0]
+        X[5 * C + m] = wv[a, 2, 1]
+        X[6 * C + m] = wv[b, 0, 0]
+        X[7 * C + m] = wv[b, 0, 1]
+        X[8 * C + m] = wv[b, 1, 0]
+        X[9 * C + m] = wv[b, 1, 1]
+        X[10 * C + m] = wv[b, 2, 0]
+        X[11 * C + m] = wv[b, 2, 1]
+        X[12 * C + m] = gear[0, a, 0]
+        X[13 * C + m] = gear[0, a, 1]
+        X[14 * C + m] = gear[0, b, 0]
+        X[15 * C + m] = gear[0, b, 1]
+        X[16 * C + m] = min(size[a], size[b])
+        m += 1
+    return m
+
+
+@njit(cache=True)
 def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding boxes overlap: their
     indices into cand[0:m] and their vertices, centroids and sizes into columns 0..m−1 of X (rows
@@ -187,8 +228,9 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     Two passes: the box test compacts the passing indices without a branch, then their data are
     gathered. Bounding boxes are tighter than the list's circles for triangles, and about half of
     the listed pairs stop here, at random: as a branch the test is mispredicted every other pair
-    once the list is too long for the predictor to learn its pattern (11.7 against 6.1 ns per
-    listed pair at 53,000 pairs; docs/PERFORMANCE.md).
+    once the list is too long for the predictor to learn its pattern (10.8 against 6.1 ns per
+    listed pair at 54,000 pairs, 8.8 against 6.0 at 26,000; at 6,000 the branch wins, 4.9 against
+    5.8: gather_pair_block_branchy, PREDICTABLE_PAIRS; docs/PERFORMANCE.md).
     """
     C = SOA_STRIDE
     m = 0
@@ -224,12 +266,15 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
 
 
 @njit(cache=True, inline="always")
-def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force):
+def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force, branchy):
     """Contact forces of the listed pairs lo..hi−1 added into force [N, 3], in pair order: gather
     the box-overlapping ones into one scratch slot (cand [C], X [17·W], R [7·W]), compute them on
-    SIMD lanes, add."""
+    SIMD lanes, add. ``branchy``: gather with gather_pair_block_branchy (the same block)."""
     C = SOA_STRIDE
-    m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
+    if branchy:
+        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X)
+    else:
+        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
     contact_forces_soa(m, X, Y, R)
     for i in range(m):
         k = cand[i]
@@ -251,8 +296,10 @@ def pairs_scatter(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
     chunks of SOA_CHUNK listed pairs: gather the box-overlapping ones into the scratch block
     (cand [S, C], X [S, 17·W], R [S, 7·W], C = SOA_CHUNK, W = SOA_STRIDE; slot 0 is used),
     compute them on SIMD lanes, add."""
+    branchy = npairs <= PREDICTABLE_PAIRS
     for lo in range(0, npairs, SOA_CHUNK):
-        _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[0], X[0], R[0], force)
+        _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[0], X[0], R[0], force,
+                    branchy)
 
 
 @njit(cache=True, parallel=True)
@@ -394,6 +441,7 @@ def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, l
     the sums (and a resumed run) are the same on any thread count."""
     nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
     nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
+    branchy = npairs <= PREDICTABLE_PAIRS
     for lane in prange(LANES):
         f = lane_force[lane]
         for i in range(f.shape[0]):
@@ -403,7 +451,7 @@ def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, l
         for c in range(lane, nchunks, LANES):
             lo = c * SOA_CHUNK
             _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[lane], pX[lane],
-                        pR[lane], f)
+                        pR[lane], f, branchy)
         for c in range(lane, nblocks, LANES):
             _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
 

@@ -64,11 +64,19 @@ def _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_i
                     cell_next, cell_tmp, True, False)
 
 
+# the gather the step uses for a list of this length (a drumsim before 2026-12-15 has one gather)
+_GATHER_BRANCHY = getattr(E, "gather_pair_block_branchy", E.gather_pair_block)
+_PREDICTABLE = getattr(E, "PREDICTABLE_PAIRS", 1 << 62)
+
+
 @njit
 def _pair_gather(pairs, npairs, gear, wv, box, size, cand, X):
     """The box test and gather of every chunk (the first half of pairs_scatter)."""
     for lo in range(0, npairs, SOA_CHUNK):
-        E.gather_pair_block(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
+        if npairs <= _PREDICTABLE:
+            _GATHER_BRANCHY(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
+        else:
+            E.gather_pair_block(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
 
 
 @njit

@@ -58,9 +58,12 @@ def _assert_same_blocks(new, old):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_gather_equals_branchy_gather_random(seed):
+@pytest.mark.parametrize("kernel", ["gather_pair_block", "gather_pair_block_branchy"])
+def test_gather_equals_branchy_gather_random(seed, kernel):
+    """Both gathers of the engine (the branch-free one and the branch one it uses for short lists)
+    give the pre-change blocks bit for bit, so the choice between them changes no result."""
     pairs, gear, wv, box, size = _random_state(np.random.default_rng(seed))
-    new = _blocks(E.gather_pair_block, pairs, len(pairs), gear, wv, box, size)
+    new = _blocks(getattr(E, kernel), pairs, len(pairs), gear, wv, box, size)
     old = _blocks(gather_pair_block_branchy, pairs, len(pairs), gear, wv, box, size)
     passing = sum(b[0] for b in old)
     assert 0.1 * len(pairs) < passing < 0.9 * len(pairs)   # both outcomes of the box test occur
