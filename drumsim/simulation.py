@@ -19,7 +19,7 @@ from . import models
 from .models.base import drive_ring
 from .config import Config, load_config
 from .errors import BlowUp, InputError
-from .observables import measure
+from .observables import OUT_SIZE, measure, values_from_out
 from .schedule import build_schedule, segment_at, total_steps
 from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, checked_stability_report
 
@@ -358,7 +358,7 @@ class Simulation:
     def measure(self):
         """Observables of the current state: dict name → value (docs/RUNDIR.md), and the largest distance
         of a grain body from the centre (cm)."""
-        out = np.zeros(12)
+        out = np.zeros(OUT_SIZE)
         # contacts, beam energies and the ring's torque at this (corrected) state, in the API's
         # buffers: the step loop's buffers hold the last step's predicted state
         ev = self.stepper.evaluate(force_build=False)
@@ -366,13 +366,8 @@ class Simulation:
         rmax = measure(self.gear, self.stepper.mass, sc.inertia, sc.grain, sc.species, sc.n_grains,
                        ev.force, ev.pair_out, ev.n_pairs, ev.link_out, self.dt, out)
         seg = segment_at(self.schedule, max(self.step - 1, 0))
-        vals = {
-            "omega": seg.omega, "drum_angle": float(self.clock[0]), "stage": seg.stage,
-            "branch": seg.branch, "flow_pos": out[0], "flow_neg": out[1], "theta_com": out[2],
-            "com": out[3:5].copy(), "kinetic_energy": out[5], "beam_energy": out[6],
-            "n_contacts": int(out[7]), "max_overlap": out[8], "mean_overlap": out[9],
-            "n_fallback": int(out[10]), "wall_torque": out[11],
-        }
+        # the names, slots and types of the observables table (drumsim/observables.py)
+        vals = values_from_out(out, seg.omega, self.clock[0], seg.stage, seg.branch)
         return vals, rmax
 
     def link_strain(self):
