@@ -184,12 +184,35 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
         _frame(i, gear, verts, wv, box, mass, prm, force, trig)
 
 
+@njit(cache=True, inline="always")
+def _gather_column(X, m, a, b, gear, wv, size):
+    """Column m of a pair block X [17·SOA_STRIDE]: the world vertices of bodies a and b, their
+    centroids and the smaller size (rows as in forces.contacts.contact_forces_soa)."""
+    C = SOA_STRIDE
+    X[m] = wv[a, 0, 0]
+    X[C + m] = wv[a, 0, 1]
+    X[2 * C + m] = wv[a, 1, 0]
+    X[3 * C + m] = wv[a, 1, 1]
+    X[4 * C + m] = wv[a, 2, 0]
+    X[5 * C + m] = wv[a, 2, 1]
+    X[6 * C + m] = wv[b, 0, 0]
+    X[7 * C + m] = wv[b, 0, 1]
+    X[8 * C + m] = wv[b, 1, 0]
+    X[9 * C + m] = wv[b, 1, 1]
+    X[10 * C + m] = wv[b, 2, 0]
+    X[11 * C + m] = wv[b, 2, 1]
+    X[12 * C + m] = gear[0, a, 0]
+    X[13 * C + m] = gear[0, a, 1]
+    X[14 * C + m] = gear[0, b, 0]
+    X[15 * C + m] = gear[0, b, 1]
+    X[16 * C + m] = min(size[a], size[b])
+
+
 @njit(cache=True)
 def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
     """``gather_pair_block`` with the box test as a branch: the same block, bit for bit. Faster
     while the pair list is short enough for the branch predictor to learn the test's outcomes from
     one step to the next (they change little between steps); see PREDICTABLE_PAIRS."""
-    C = SOA_STRIDE
     m = 0
     for k in range(lo, hi):
         a = pairs[k, 0]
@@ -198,23 +221,7 @@ def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
                 or box[b, 4] > box[a, 5]):
             continue
         cand[m] = k
-        X[m] = wv[a, 0, 0]
-        X[C + m] = wv[a, 0, 1]
-        X[2 * C + m] = wv[a, 1, 0]
-        X[3 * C + m] = wv[a, 1, 1]
-        X[4 * C + m] = wv[a, 2, 0]
-        X[5 * C + m] = wv[a, 2, 1]
-        X[6 * C + m] = wv[b, 0, 0]
-        X[7 * C + m] = wv[b, 0, 1]
-        X[8 * C + m] = wv[b, 1, 0]
-        X[9 * C + m] = wv[b, 1, 1]
-        X[10 * C + m] = wv[b, 2, 0]
-        X[11 * C + m] = wv[b, 2, 1]
-        X[12 * C + m] = gear[0, a, 0]
-        X[13 * C + m] = gear[0, a, 1]
-        X[14 * C + m] = gear[0, b, 0]
-        X[15 * C + m] = gear[0, b, 1]
-        X[16 * C + m] = min(size[a], size[b])
+        _gather_column(X, m, a, b, gear, wv, size)
         m += 1
     return m
 
@@ -232,7 +239,6 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     listed pair at 54,000 pairs, 8.8 against 6.0 at 26,000; at 6,000 the branch wins, 4.9 against
     5.8: gather_pair_block_branchy, PREDICTABLE_PAIRS; docs/PERFORMANCE.md).
     """
-    C = SOA_STRIDE
     m = 0
     for k in range(lo, hi):
         a = pairs[k, 0]
@@ -245,23 +251,7 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
         k = cand[i]
         a = pairs[k, 0]
         b = pairs[k, 1]
-        X[i] = wv[a, 0, 0]
-        X[C + i] = wv[a, 0, 1]
-        X[2 * C + i] = wv[a, 1, 0]
-        X[3 * C + i] = wv[a, 1, 1]
-        X[4 * C + i] = wv[a, 2, 0]
-        X[5 * C + i] = wv[a, 2, 1]
-        X[6 * C + i] = wv[b, 0, 0]
-        X[7 * C + i] = wv[b, 0, 1]
-        X[8 * C + i] = wv[b, 1, 0]
-        X[9 * C + i] = wv[b, 1, 1]
-        X[10 * C + i] = wv[b, 2, 0]
-        X[11 * C + i] = wv[b, 2, 1]
-        X[12 * C + i] = gear[0, a, 0]
-        X[13 * C + i] = gear[0, a, 1]
-        X[14 * C + i] = gear[0, b, 0]
-        X[15 * C + i] = gear[0, b, 1]
-        X[16 * C + i] = min(size[a], size[b])
+        _gather_column(X, i, a, b, gear, wv, size)
     return m
 
 

@@ -73,24 +73,14 @@ def correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i):
 def correct(gear, force, inv_mass, inv_inertia, half_dt2, coef):
     """Correct every body with inverse mass ≠ 0 from force [N, 3] (dyn, dyn·cm) at the predicted state."""
     for i in range(gear.shape[1]):
-        if inv_mass[i] != 0.0:
-            for d in range(3):
-                inv = inv_inertia[i] if d == 2 else inv_mass[i]
-                delta = half_dt2 * force[i, d] * inv - gear[2, i, d]
-                for k in range(6):
-                    gear[k, i, d] += coef[k] * delta
+        correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
 
 
 @njit(cache=True, parallel=True)
 def correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef):
     """``correct`` over Numba's threads."""
     for i in prange(gear.shape[1]):
-        if inv_mass[i] != 0.0:
-            for d in range(3):
-                inv = inv_inertia[i] if d == 2 else inv_mass[i]
-                delta = half_dt2 * force[i, d] * inv - gear[2, i, d]
-                for k in range(6):
-                    gear[k, i, d] += coef[k] * delta
+        correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
 
 
 @njit(cache=True)
