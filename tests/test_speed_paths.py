@@ -158,3 +158,32 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
     # the driven ring moved exactly as before (no summation involved)
     d = st.driven
     assert np.array_equal(g1[:, d], g2[:, d])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_serial_pair_scatter_equals_old_scatter_random(seed):
+    """pairs_scatter against the pre-change kernel on random triangles (both branches of the box
+    test, lists both shorter and longer than PREDICTABLE_PAIRS): the same forces bit for bit."""
+    rng = np.random.default_rng(100 + seed)
+    n = 400
+    centres = rng.uniform(0.0, 0.5, (n, 2))
+    ang = rng.uniform(0, 2 * np.pi, (n, 3))
+    ang.sort(axis=1)                                  # counter-clockwise vertices
+    wv = centres[:, None, :] + 0.05 * np.stack([np.cos(ang), np.sin(ang)], axis=2)
+    box = np.zeros((n, 6))
+    box[:, 2], box[:, 3] = wv[:, :, 0].min(1), wv[:, :, 0].max(1)
+    box[:, 4], box[:, 5] = wv[:, :, 1].min(1), wv[:, :, 1].max(1)
+    gear = np.zeros((6, n, 3))
+    gear[0, :, :2] = wv.mean(axis=1)
+    size = rng.uniform(0.1, 0.2, n)
+    for npairs in (3000, E.PREDICTABLE_PAIRS + 3000):
+        pairs = np.sort(rng.integers(0, n, (npairs, 2)), axis=1).astype(np.int64)
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+        k = len(pairs)
+        cand = np.zeros((1, SOA_CHUNK), dtype=np.int64)
+        X, R = np.zeros((1, X_ROWS * SOA_STRIDE)), np.zeros((1, 7 * SOA_STRIDE))
+        got, ref = np.zeros((n, 3)), np.zeros((n, 3))
+        E.pairs_scatter(pairs, k, gear, wv, box, size, 2e7, cand, X, R, got)
+        pairs_scatter_old(pairs, k, gear, wv, box, size, 2e7, cand, X, R, ref)
+        assert np.count_nonzero(ref) > 100
+        assert np.array_equal(got, ref)
