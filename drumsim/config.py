@@ -78,7 +78,7 @@ SCHEMA: dict[str, Any] = {
     },
     "beams": {
         "E": Key(1e5, "float", positive=True, unit="g s-2", doc="Young's modulus of the beams (paper Eqs. 8-19)"),
-        "I": Key(1e-4, "float", positive=True, unit="cm3", doc="moment of inertia of the beams' cross-section"),
+        "I": Key(1e-4, "float", positive=True, unit="cm+3", doc="moment of inertia of the beams' cross-section"),
         "gamma": Key(5.0, "float", lo=0.0, unit="g s-1", doc="damping of the beams"),
         "per_link": Key(2, "int", lo=1, hi=16, unit="1", doc="beams per link between two triangles of a grain"),
         "form": Key("paper", "str", choices=("paper", "consistent"), unit="-",

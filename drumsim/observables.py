@@ -46,13 +46,13 @@ OBSERVABLES = (
           "atan2(-x_com, -y_com) of the grains' centre of mass about the drum centre: positive "
           "when the bed rises on the left (a clockwise drum)"),
     Field("com", "cm", (2,), np.float64, 3, "the grains' centre of mass"),
-    Field("kinetic_energy", "erg", (), np.float64, 5, "translational + rotational, bodies not driven"),
-    Field("beam_energy", "erg", (), np.float64, 6, "elastic energy of the beams"),
+    Field("kinetic_energy", "g cm+2 s-2", (), np.float64, 5, "translational + rotational, bodies not driven"),
+    Field("beam_energy", "g cm+2 s-2", (), np.float64, 6, "elastic energy of the beams"),
     Field("n_contacts", None, (), np.int64, 7, "overlapping body pairs"),
     Field("max_overlap", None, (), np.float64, 8, "largest overlap depth over the smaller grain size"),
     Field("mean_overlap", None, (), np.float64, 9, "mean overlap depth over the smaller grain size"),
     Field("n_fallback", None, (), np.int64, 10, "contacts that used the containment fallback"),
-    Field("wall_torque", "dyn cm", (), np.float64, 11,
+    Field("wall_torque", "g cm+2 s-2", (), np.float64, 11,
           "torque the ring exerts on the rest about the centre, clockwise positive"),
 )
 # the length of measure()'s out array
@@ -69,7 +69,7 @@ FRAME_FIELDS = (
 # Static per-body fields /particles/bodies/<name> [N, *shape] (2D model: per cm of drum depth).
 BODY_FIELDS = (
     Field("mass", "g", (), np.float64, None, "areal mass: g per cm of drum depth (2D model)"),
-    Field("inertia", "g cm2", (), np.float64, None,
+    Field("inertia", "g cm+2", (), np.float64, None,
           "areal moment of inertia about the body's centroid, per cm of depth"),
     Field("grain", None, (), np.int64, None, "grain index of the body, -1 for wall bodies"),
     Field("species", None, (), np.int64, None,
@@ -84,7 +84,8 @@ BY_NAME = {f.name: f for f in OBSERVABLES + FRAME_FIELDS + BODY_FIELDS}
 
 # the unit spellings drumsim wrote before it used the H5MD grammar: readers accept them
 LEGACY_UNITS = {"1/s": "s-1", "cm/s": "cm s-1", "rad/s": "rad s-1", "g*cm/s": "g cm s-1",
-                "dyn*cm": "dyn cm", "g*cm^2": "g cm2", "1": None}
+                "dyn*cm": "g cm+2 s-2", "dyn cm": "g cm+2 s-2", "erg": "g cm+2 s-2", "g*cm^2": "g cm+2",
+                "g cm2": "g cm+2", "1": None}
 
 NAMES = tuple(f.name for f in OBSERVABLES)
 UNITS = {f.name: f.unit for f in OBSERVABLES}

@@ -132,14 +132,15 @@ def test_round_trip_over_segments_read_from_another_cwd(tmp_path, monkeypatch):
         box = f["particles/bodies/box"]
         assert box.attrs["dimension"] == 2 and list(box.attrs["boundary"]) == ["none", "none"]
         for name, (unit, _) in FRAME_FIELDS.items():
-            assert f[f"particles/bodies/{name}/value"].attrs["unit"] == unit
-            assert f[f"particles/bodies/{name}/time"].attrs["unit"] == "s"
+            assert f[f"particles/bodies/{name}/value"].attrs["unit"].decode() == unit
+            assert f[f"particles/bodies/{name}/time"].attrs["unit"].decode() == "s"
         for name, (unit, _) in OBSERVABLES.items():
             # dimensionless: no unit attribute (H5MD units module)
-            assert f[f"observables/{name}/value"].attrs.get("unit") == unit
-            assert f[f"observables/{name}/time"].attrs["unit"] == "s"
-        for name, unit in {"mass": "g", "inertia": "g cm2", "shape/vertices": "cm", "shape/radius": "cm"}.items():
-            assert f[f"particles/bodies/{name}"].attrs["unit"] == unit
+            got = f[f"observables/{name}/value"].attrs.get("unit")
+            assert (got.decode() if got is not None else None) == unit
+            assert f[f"observables/{name}/time"].attrs["unit"].decode() == "s"
+        for name, unit in {"mass": "g", "inertia": "g cm+2", "shape/vertices": "cm", "shape/radius": "cm"}.items():
+            assert f[f"particles/bodies/{name}"].attrs["unit"].decode() == unit
         assert "depth" in f["particles/bodies/mass"].attrs["description"]
         for name in ("mass", "inertia", "grain", "species"):
             np.testing.assert_array_equal(f[f"particles/bodies/{name}"][...], meta[name])
@@ -306,7 +307,7 @@ def test_checkpoint_bitwise_round_trip(tmp_path):
     assert all(type(got_attrs[k]) is type(v) for k, v in attrs.items())
     assert np.signbit(got_attrs["neg_zero"])
     with h5py.File(path, "r") as f:
-        assert f["gear"].attrs["unit"] == "cm" and f["special"].attrs["unit"] == "cm/s"
+        assert f["gear"].attrs["unit"].decode() == "cm" and f["special"].attrs["unit"].decode() == "cm/s"
         assert f["gear"].compression is None and f["gear"].chunks is None
         assert f.attrs["format"] == "drumsim-checkpoint" and f.attrs["version"] == 1
 

@@ -22,8 +22,9 @@ from drumsim.simulation import Simulation
 CONTACTS_ON = ["--set", "output.contacts=true"]
 # a few thousand steps: the grains land on the wall and on each other
 SHORT = {**TINY_SCHEDULE, "schedule.stage_time": 0.04}
-# H5MD 1.1 units module: symbols with signed integer powers, separated by spaces
-UNIT_GRAMMAR = r"^(\d+(\.\d+)? )?[A-Za-z]+([+-]?\d+)?( [A-Za-z]+([+-]?\d+)?)*$"
+# the H5MD units grammar: an optional number first, then symbols each with an optional *signed*
+# integer power ("cm+2", "s-1"), and only symbols of the SI table's kind drumsim uses
+UNIT_GRAMMAR = r"^(\d+(\.\d+)? )?(cm|g|s|rad)([+-][1-9]\d*)?( (cm|g|s|rad)([+-][1-9]\d*)?)*$"
 
 
 def _settled_sims(Y):
@@ -116,17 +117,20 @@ def test_trajectory_units_connectivity_and_pyh5md(contacts_run):
     path = contacts_run / "trajectory.h5"
     with h5py.File(path, "r") as f:
         units = f["h5md/modules/units"]
-        assert list(units.attrs["version"]) == [1, 0] and units.attrs["system"] == "SI"
+        # `system` and every `unit`: scalar fixed-length ASCII strings (h5py reads them as bytes)
+        assert list(units.attrs["version"]) == [1, 0] and units.attrs["system"] == b"SI"
         found = {}
 
         def visit(name, obj):
             if "unit" in obj.attrs:
-                found[name] = obj.attrs["unit"]
+                raw = obj.attrs["unit"]
+                assert isinstance(raw, bytes) and not obj.attrs.get_id("unit").get_type().is_variable_str(), name
+                found[name] = raw.decode("ascii")
 
         f.visititems(visit)
         assert found["particles/bodies/velocity/value"] == "cm s-1"
         assert found["observables/omega/value"] == "s-1"
-        assert found["contacts/force"] == "dyn" and found["particles/bodies/inertia"] == "g cm2"
+        assert found["contacts/force"] == "g cm s-2" and found["particles/bodies/inertia"] == "g cm+2"
         assert all(__import__("re").match(UNIT_GRAMMAR, u) for u in found.values()), found
         assert "unit" not in f["observables/n_contacts/value"].attrs  # dimensionless: none
         # connectivity rebuilds the grains and the beams without drumsim

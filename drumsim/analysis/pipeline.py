@@ -62,8 +62,8 @@ STAGE_UNITS = {
 # Units of the scalar summary keys; "incomplete_stages" entries carry omega (s-1) and durations (s).
 SUMMARY_UNITS = {
     "theta_c_deg": "degree", "theta_c_err_deg": "degree", "omega_cr_up": "s-1", "omega_cr_down": "s-1",
-    "hysteresis": "s-1", "sigma_threshold": "1", "theta_quadratic_a": "degree s2",
-    "theta_quadratic_a_err": "degree s2", "theta_quad_residual_deg": "degree",
+    "hysteresis": "s-1", "sigma_threshold": "1", "theta_quadratic_a": "degree s+2",
+    "theta_quadratic_a_err": "degree s+2", "theta_quad_residual_deg": "degree",
     "theta_lin_residual_deg": "degree", "theta_lin_intercept_deg": "degree", "theta_lin_slope": "degree s",
     "theta_c_up_deg": "degree", "theta_c_up_err_deg": "degree", "theta_c_down_deg": "degree",
     "theta_c_down_err_deg": "degree", "theta_c_fit_deg": "degree", "theta_c_fit_err_deg": "degree",

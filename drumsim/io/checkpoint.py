@@ -11,6 +11,7 @@ import numpy as np
 
 from drumsim.errors import InputError
 from drumsim.io.atomic import atomic_h5_file, fsync_path  # noqa: F401  (atomic_h5_file: old import path)
+from drumsim.io.h5md import set_unit
 
 FORMAT = "drumsim-checkpoint"
 VERSION = 1
@@ -52,7 +53,7 @@ def write_checkpoint(path, arrays, attrs, units=None):
         for name, a in arrays.items():
             dset = f.create_dataset(name, data=a)  # contiguous, unfiltered: bytes go in unchanged
             if name in units:
-                dset.attrs["unit"] = units[name]
+                set_unit(dset, units[name])
 
 
 def _python_scalar(value):

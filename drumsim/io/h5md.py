@@ -38,14 +38,15 @@ SEGMENTS = "segments"
 SEGMENT_FORMAT = "drumsim-trajectory-segment"
 SEGMENT_VERSION = 1
 INTEGER_OBSERVABLES = frozenset(f.name for f in OBSERVABLES if f.dtype is np.int64)
-# H5MD 1.1 units module: version 1.0; "SI" is the one system the module defines, and its symbol
-# table holds the CGS units drumsim writes (cm as c + m, g, dyn, erg, rad)
+# H5MD 1.1 units module: version 1.0; "SI" is the one system the module defines. drumsim's CGS
+# values are written in its symbols and grammar: cm (c + m), g, s, rad, signed integer powers
+# ("g cm+2 s-2" for erg and dyn·cm, "g cm s-2" for dyn)
 UNITS_MODULE_VERSION = np.array([1, 0], dtype=np.int32)
 UNIT_SYSTEM = "SI"
 # per-contact output (docs/RUNDIR.md, "Contacts"): name -> (unit, per-row shape, dtype)
 CONTACT_FIELDS = {
     "bodies": (None, (2,), np.int64),
-    "force": ("dyn", (2,), np.float64),
+    "force": ("g cm s-2", (2,), np.float64),
     "point": ("cm", (2,), np.float64),
 }
 # Root attribute of trajectory.h5: "segmented" while it points into segments/, "final" afterwards.
@@ -342,12 +343,12 @@ class TrajectoryWriter:
                     if clock is None:
                         clock = (self._series(group, "step", kind, (), np.int64, counts, final, copies),
                                  self._series(group, "time", kind, (), np.float64, counts, final, copies))
-                        _set_unit(clock[1], "s")
+                        set_unit(clock[1], "s")
                     else:
                         group["step"], group["time"] = clock
                     value = self._series(group, "value", kind, shape, dtype, counts, final, copies, source=name)
                     if unit:
-                        _set_unit(value, unit)
+                        set_unit(value, unit)
                 if kind == "frames":
                     frame_clock = clock
             if self.contacts:
@@ -370,7 +371,7 @@ class TrajectoryWriter:
         for name, (unit, shape, dtype) in CONTACT_FIELDS.items():
             dset = self._series(group, name, "contacts", shape, dtype, counts, final, copies)
             if unit:
-                _set_unit(dset, unit)
+                set_unit(dset, unit)
         group["bodies"].attrs["particles_group"] = f["particles/bodies"].ref
 
     def _series(self, group, dset_name, kind, row_shape, dtype, counts, final, copies, source=None):
@@ -432,8 +433,9 @@ class TrajectoryWriter:
 
         units = h5md.create_group("modules/units")
         units.attrs["version"] = UNITS_MODULE_VERSION
-        units.attrs.create("system", UNIT_SYSTEM, dtype=_ASCII)
-        units.attrs["description"] = "CGS units, written with the symbols of the H5MD SI table (cm, g, s, dyn, erg, rad)"
+        units.attrs["system"] = _fixed_ascii(UNIT_SYSTEM)
+        units.attrs["description"] = ("CGS values, written with the symbols of the H5MD SI table (cm, g, s, rad): "
+                                      "dyn as g cm s-2, erg and dyn cm as g cm+2 s-2")
 
         bodies = f.create_group("particles/bodies")
         box = bodies.create_group("box")
@@ -442,7 +444,7 @@ class TrajectoryWriter:
         for field in BODY_FIELDS:
             dset = bodies.create_dataset(field.name, data=meta[_BODY_META[field.name]])
             if field.unit:
-                _set_unit(dset, field.unit)
+                set_unit(dset, field.unit)
             dset.attrs["description"] = field.doc
         self._write_connectivity(f, bodies)
 
@@ -458,9 +460,14 @@ class TrajectoryWriter:
 _ASCII = h5py.string_dtype("ascii")
 
 
-def _set_unit(dset, unit):
-    """The H5MD `unit` attribute: a scalar variable-length ASCII string (units module)."""
-    dset.attrs.create("unit", unit, dtype=_ASCII)
+def _fixed_ascii(text: str):
+    """A scalar fixed-length ASCII string, as the units module asks of `unit` and `system`."""
+    return np.bytes_(text.encode("ascii"))
+
+
+def set_unit(dset, unit):
+    """The H5MD `unit` attribute: a scalar fixed-length ASCII string (units module)."""
+    dset.attrs["unit"] = _fixed_ascii(unit)
 
 
 def _grain_table(grain):

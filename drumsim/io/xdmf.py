@@ -38,6 +38,7 @@ import numpy as np
 
 from drumsim.errors import InputError
 from drumsim.io.atomic import atomic_h5_file, atomic_write_text
+from drumsim.io.h5md import set_unit
 
 __all__ = ["world_vertices", "write_xdmf", "POLYGONS_NAME", "XDMF_NAME"]
 
@@ -76,7 +77,7 @@ def _write_polygons(out, run, tri, disk, chunk):
     b = run.bodies
     T = run.n_frames
     out.attrs["source"] = "trajectory.h5"
-    out.create_dataset("time", data=run.frame_time).attrs["unit"] = "s"
+    set_unit(out.create_dataset("time", data=run.frame_time), "s")
     if run.frame_step is not None:
         out.create_dataset("step", data=run.frame_step)
     groups = []
@@ -90,7 +91,7 @@ def _write_polygons(out, run, tri, disk, chunk):
         g.create_dataset("grain", data=b.grain[sel].astype(np.int32))
         g.create_dataset("body", data=sel.astype(np.int32))
         if name == "disks":
-            g.create_dataset("radius", data=b.radius[sel].astype(np.float32)).attrs["unit"] = "cm"
+            set_unit(g.create_dataset("radius", data=b.radius[sel].astype(np.float32)), "cm")
         groups.append((name, sel, g.create_group("frames")))
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
@@ -106,8 +107,8 @@ def _write_polygons(out, run, tri, disk, chunk):
             xyz[..., :2] = xy
             for k in range(t0, t1):
                 fg = frames.create_group(_frame_name(k))
-                fg.create_dataset("points", data=xyz[k - t0]).attrs["unit"] = "cm"
-                fg.create_dataset("speed", data=speed[k - t0, sel]).attrs["unit"] = "cm s-1"
+                set_unit(fg.create_dataset("points", data=xyz[k - t0]), "cm")
+                set_unit(fg.create_dataset("speed", data=speed[k - t0, sel]), "cm s-1")
 
 
 def _collection_xml(name, n, times, disks):

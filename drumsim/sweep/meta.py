@@ -46,7 +46,7 @@ FIXED_COLUMNS: dict[str, tuple[str | None, str]] = {
 SUMMARY_UNITS: dict[str, str | None] = {
     "omega_cr_up": "s-1", "omega_cr_down": "s-1", "hysteresis": "s-1",
     "sigma_threshold": "1",
-    "theta_quadratic_a": "deg s2", "theta_quadratic_a_err": "deg s2",  # θ = θ_c + a·Ω²
+    "theta_quadratic_a": "deg s+2", "theta_quadratic_a_err": "deg s+2",  # θ = θ_c + a·Ω²
     "theta_lin_slope": "deg s",                                        # θ = b + c·Ω
     "mass_balance": "1", "overlap_max": "1", "overlap_mean": "1",
     "drum_radius": "cm", "grain_size": "cm",
