@@ -12,8 +12,10 @@ import time
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .console import BATCH_WIDTH, kernels_cached, make_console
+from .console import BATCH_WIDTH, make_console
 from .provenance import utc_now
+
+COMPILING = "compiling the kernels (the first run of this drumsim source; about a minute, cached afterwards) …"
 
 PLAIN_EVERY = 30.0   # s of wall time between plain progress lines (and lines of the log)
 LOG_NAME = "log.txt"
@@ -67,6 +69,14 @@ class Reporter:
         self._task = None
         self._last_line = 0.0
         self._t0 = time.perf_counter()
+        self._compiling = False
+
+    def announce_compiling(self):
+        """Say now, before the Simulation is built (building it compiles the kernels on a cold
+        cache), that the kernels are compiling; the line goes into the log at :meth:`start`."""
+        self._compiling = True
+        if not self.quiet:
+            self.console.print(COMPILING)
 
     def message(self, text):
         """A line on the console (not with --quiet) and in the log."""
@@ -77,9 +87,8 @@ class Reporter:
 
     def start(self, run):
         sim = run.sim
-        if not kernels_cached():
-            self.message("compiling the kernels (the first run of this drumsim source; about a minute, "
-                         "cached afterwards) …")
+        if self._compiling and self.log is not None:
+            self.log.write(COMPILING)          # (printed when it began, before the log was open)
         total_t = sim.total_steps * sim.dt
         self.message(f"drumsim: {sim.scenario.n_grains} grains ({sim.cfg['grains.shape']}), "
                      f"{sim.n} bodies, δt = {sim.dt:g} s, {total_t:.3g} s simulated in "

@@ -287,3 +287,39 @@ def test_run_from_is_an_option_and_excludes_resume(tmp_path):
     r = run_cli("run", "-o", tmp_path / "x", "--resume", "--from", tmp_path)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "--from and --resume exclude each other" in r.stderr and not (tmp_path / "x").exists()
+
+
+def test_cold_cache_says_compiling_before_the_kernels_compile(tmp_path, monkeypatch):
+    """On a cold Numba cache the console says that the kernels are compiling before the Simulation
+    is built (building it compiles them: a minute of silence otherwise), and the log keeps the line."""
+    import io
+
+    from rich.console import Console
+
+    from drumsim import runner
+    from drumsim.progress import COMPILING
+
+    out = io.StringIO()
+    seen_at_build = []
+    real_run = runner.Run
+
+    def spying_run(*args, **kwargs):
+        seen_at_build.append(out.getvalue())
+        return real_run(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "kernels_cached", lambda: False)
+    monkeypatch.setattr(runner, "Run", spying_run)
+    code = runner.execute_run(TINY, tmp_path / "run", overrides=TINY_SCHEDULE, threads=1,
+                              console=Console(file=out, width=200))
+    assert code == 0
+    assert seen_at_build and COMPILING in seen_at_build[0]           # said before the build
+    printed = out.getvalue()
+    assert printed.index(COMPILING) < printed.index("drumsim: ")     # and before the start line
+    log = (tmp_path / "run" / "log.txt").read_text(encoding="utf-8")
+    assert COMPILING in log
+    # a warm cache says nothing of it
+    out2 = io.StringIO()
+    monkeypatch.setattr(runner, "kernels_cached", lambda: True)
+    assert runner.execute_run(TINY, tmp_path / "run2", overrides=TINY_SCHEDULE, threads=1,
+                              console=Console(file=out2, width=200)) == 0
+    assert COMPILING not in out2.getvalue()
