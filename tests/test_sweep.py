@@ -771,6 +771,11 @@ def test_summary_csv_has_one_row_per_point_and_the_constants_in_a_sidecar(tmp_pa
     with open(out / "stats.csv", newline="") as fh:
         stats_head = next(csv.reader(fh))
     assert "theta_c_deg_mean" in stats_head and not [h for h in stats_head if h.startswith("sigma_threshold")]
+    # and the numeric results equal at every point (omega_cr_up, n_grains) are written once, aside
+    assert not [h for h in stats_head if h.startswith(("omega_cr_up", "n_grains"))]
+    consts = {r["column"]: r["value"] for r in read_csv(out / "stats.constants.csv")}
+    assert float(consts["omega_cr_up"]) == 0.6 and float(consts["n_grains"]) == 187
+    assert "theta_c_deg" not in consts
 
 
 def test_a_text_entry_that_differs_between_points_stays_a_column(tmp_path):

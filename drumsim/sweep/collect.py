@@ -163,6 +163,13 @@ def aggregate(sweep: Sweep, points: list[Point], out_dir: Path, results: dict[st
     numeric = [k for k in skeys if any(isinstance(r["_summary"].get(k), (int, float))
                                        and not isinstance(r["_summary"].get(k), bool) for r in rows)]
     groups = _group(rows, swept)
+    # a result equal at every finished point (the drum radius, the frame count, …) is no statistic:
+    # it goes once into stats.constants.csv (column,value) instead of mean/std/n columns
+    done_rows = [r for r in rows if r["status"] == "done"]
+    constant = {k: done_rows[0]["_summary"].get(k) for k in numeric
+                if len(done_rows) >= 2 and all(r["_summary"].get(k) == done_rows[0]["_summary"].get(k)
+                                               for r in done_rows)}
+    numeric = [k for k in numeric if k not in constant]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow([*swept, "n_points", "n_done", *[f"{k}_{s}" for k in numeric for s in ("mean", "std", "n")]])
@@ -173,6 +180,12 @@ def aggregate(sweep: Sweep, points: list[Point], out_dir: Path, results: dict[st
             cells += [_fmt(m, True), _fmt(s, True), n]
         w.writerow(cells)
     atomic_write(out_dir / "stats.csv", buf.getvalue())
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["column", "value"])
+    for k, v in constant.items():
+        w.writerow([k, _fmt(v, True)])
+    atomic_write(out_dir / "stats.constants.csv", buf.getvalue())
 
     for key in sweep.plot.keys:
         plot_key(sweep, rows, key, out_dir / "figures" / f"{key}_vs_{sweep.plot.x}.png")
