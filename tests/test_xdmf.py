@@ -180,6 +180,13 @@ def test_meshio_time_series_reads_moving_triangles(tmp_path):
             assert np.array_equal(cell_data["body"][0], np.arange(truth["n_bodies"]))
         # a frame's triangle k is made of points 3k..3k+2: the cells rebuild every body
         assert np.array_equal(cells[0].data, np.arange(3 * truth["n_bodies"]).reshape(-1, 3))
+    # meshio.read reads one mesh: the last frame alone, RUN/trajectory-last.xdmf
+    with pytest.raises(BaseException):                    # (meshio exits: SystemExit)
+        meshio.read(str(run / "trajectory.xdmf"))         # a time series: not for meshio.read
+    mesh = meshio.read(str(run / "trajectory-last.xdmf"))
+    assert [c.type for c in mesh.cells] == ["triangle"]
+    assert np.allclose(mesh.points[:, :2], world[-1], atol=2e-6)
+    assert np.allclose(mesh.cell_data["speed"][0], np.hypot(vel[-1, :, 0], vel[-1, :, 1]), rtol=1e-6)
 
 
 def test_meshio_time_series_reads_disks(tmp_path):

@@ -30,7 +30,8 @@ from ..errors import InputError, RunFailed
 LOCK_NAME = ".drumsim.lock"
 # what `drumsim run` and `drumsim analyze` write in RUN/ (docs/RUNDIR.md and docs/RELIABILITY.md)
 OUTPUTS = ("config.toml", "trajectory.h5", "checkpoint.h5", "failed-state.h5", "segments", "analysis",
-           "trajectory.xdmf", "trajectory-polygons.h5", "log.txt", "run.json", "checkpoints")
+           "trajectory.xdmf", "trajectory-last.xdmf", "trajectory-polygons.h5", "log.txt", "run.json",
+           "checkpoints")
 # room kept free beyond a write's own size (bytes): HDF5 metadata, the directory, other writers
 SPACE_MARGIN = 1 << 20
 

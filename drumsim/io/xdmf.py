@@ -22,7 +22,8 @@
 ParaView and VTK read the moving geometry frame by frame. meshio's ``xdmf.TimeSeriesReader`` reads
 the last collection (the triangles when there are any); it takes the points of the first frame
 only, so each frame's points are also its point data ``position``. (``meshio.read`` reads files of
-one grid, not time series.)
+one grid, not time series: ``RUN/trajectory-last.xdmf`` is the last frame alone, one uniform grid,
+for it and for a quick look.)
 
 World vertices are position + R(angle)·vertices, R the counter-clockwise rotation (angles in rad,
 counter-clockwise positive, ARCHITECTURE.md). Coordinates are float32 (≈ 0.2 µm at 2 cm), enough
@@ -40,10 +41,12 @@ from drumsim.errors import InputError
 from drumsim.io.atomic import atomic_h5_file, atomic_write_text
 from drumsim.io.h5md import set_unit
 
-__all__ = ["world_vertices", "write_xdmf", "POLYGONS_NAME", "XDMF_NAME"]
+__all__ = ["world_vertices", "write_xdmf", "POLYGONS_NAME", "XDMF_NAME", "LAST_FRAME_NAME"]
 
 POLYGONS_NAME = "trajectory-polygons.h5"
 XDMF_NAME = "trajectory.xdmf"
+# the last frame alone, one grid: for readers of one mesh (meshio.read, a quick look)
+LAST_FRAME_NAME = "trajectory-last.xdmf"
 
 
 def world_vertices(position, angle, vertices):
@@ -111,40 +114,48 @@ def _write_polygons(out, run, tri, disk, chunk):
                 set_unit(fg.create_dataset("speed", data=speed[k - t0, sel]), "cm s-1")
 
 
-def _collection_xml(name, n, times, disks):
-    """The temporal collection of one body kind: one uniform grid per frame."""
+def _frame_grid_xml(name, n, k, t, disks, with_time=True):
+    """The uniform grid of frame k (time t, s) of one body kind. Without ``with_time`` (a file of one
+    grid, for meshio.read, which knows no Time element) the time is in the grid's name."""
     n_points = n if disks else 3 * n
     center = "Node" if disks else "Cell"
+    frame = f"/{name}/frames/{_frame_name(k)}"
+    parts = [f'<Grid Name="{name}_{k}" GridType="Uniform">', f'<Time Value="{t:.17g}"/>'] if with_time else \
+        [f'<Grid Name="{name} frame {k}, t = {t:.6g} s" GridType="Uniform">']
+    if disks:
+        parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
+                     + _item((n, 1), f"/{name}/connectivity", "Int", 8) + "</Topology>")
+    else:
+        parts.append(f'<Topology TopologyType="Triangle" NumberOfElements="{n}">'
+                     + _item((n, 3), f"/{name}/connectivity", "Int", 8) + "</Topology>")
+    parts.append('<Geometry GeometryType="XYZ">' + _item((n_points, 3), f"{frame}/points", "Float", 4)
+                 + "</Geometry>")
+    parts.append('<Attribute Name="position" AttributeType="Vector" Center="Node">'
+                 + _item((n_points, 3), f"{frame}/points", "Float", 4) + "</Attribute>")
+    parts.append(f'<Attribute Name="speed" AttributeType="Scalar" Center="{center}">'
+                 + _item((n,), f"{frame}/speed", "Float", 4) + "</Attribute>")
+    for attr in ("species", "grain", "body"):
+        parts.append(f'<Attribute Name="{attr}" AttributeType="Scalar" Center="{center}">'
+                     + _item((n,), f"/{name}/{attr}", "Int", 4) + "</Attribute>")
+    if disks:
+        parts.append('<Attribute Name="radius" AttributeType="Scalar" Center="Node">'
+                     + _item((n,), f"/{name}/radius", "Float", 4) + "</Attribute>")
+    parts.append("</Grid>")
+    return parts
+
+
+def _collection_xml(name, n, times, disks):
+    """The temporal collection of one body kind: one uniform grid per frame."""
     parts = [f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">']
     for k, t in enumerate(times):
-        frame = f"/{name}/frames/{_frame_name(k)}"
-        parts.append(f'<Grid Name="{name}_{k}" GridType="Uniform">')
-        parts.append(f'<Time Value="{t:.17g}"/>')
-        if disks:
-            parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
-                         + _item((n, 1), f"/{name}/connectivity", "Int", 8) + "</Topology>")
-        else:
-            parts.append(f'<Topology TopologyType="Triangle" NumberOfElements="{n}">'
-                         + _item((n, 3), f"/{name}/connectivity", "Int", 8) + "</Topology>")
-        parts.append('<Geometry GeometryType="XYZ">' + _item((n_points, 3), f"{frame}/points", "Float", 4)
-                     + "</Geometry>")
-        parts.append('<Attribute Name="position" AttributeType="Vector" Center="Node">'
-                     + _item((n_points, 3), f"{frame}/points", "Float", 4) + "</Attribute>")
-        parts.append(f'<Attribute Name="speed" AttributeType="Scalar" Center="{center}">'
-                     + _item((n,), f"{frame}/speed", "Float", 4) + "</Attribute>")
-        for attr in ("species", "grain", "body"):
-            parts.append(f'<Attribute Name="{attr}" AttributeType="Scalar" Center="{center}">'
-                         + _item((n,), f"/{name}/{attr}", "Int", 4) + "</Attribute>")
-        if disks:
-            parts.append('<Attribute Name="radius" AttributeType="Scalar" Center="Node">'
-                         + _item((n,), f"/{name}/radius", "Float", 4) + "</Attribute>")
-        parts.append("</Grid>")
+        parts += _frame_grid_xml(name, n, k, t, disks)
     parts.append("</Grid>")
     return parts
 
 
 def write_xdmf(run_dir, chunk: int = 128) -> Path:
-    """Write ``RUN/trajectory-polygons.h5`` and ``RUN/trajectory.xdmf``; returns the .xdmf path.
+    """Write ``RUN/trajectory-polygons.h5``, ``RUN/trajectory.xdmf`` and ``RUN/trajectory-last.xdmf``
+    (the last frame alone); returns the path of trajectory.xdmf.
 
     Raises InputError if the run directory or its trajectory is not readable (same checks as
     :func:`drumsim.io.reader.open_run`) or a file cannot be written.
@@ -169,8 +180,17 @@ def write_xdmf(run_dir, chunk: int = 128) -> Path:
         if tri.size:
             parts += _collection_xml("triangles", tri.size, run.frame_time, disks=False)
         parts += ["</Domain>", "</Xdmf>", ""]
-    try:
-        atomic_write_text(xdmf_path, "\n".join(parts))
-    except OSError as exc:
-        raise InputError(f"{xdmf_path}: cannot write ({' '.join(str(exc).split())})") from None
+        last = None
+        if run.frame_time.size:   # the last frame of the triangles (or of the disks, with none)
+            name, n, disks = ("triangles", tri.size, False) if tri.size else ("disks", disk.size, True)
+            last = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>",
+                    *_frame_grid_xml(name, n, run.frame_time.size - 1, run.frame_time[-1], disks, with_time=False),
+                    "</Domain>", "</Xdmf>", ""]
+    for path, text in ((xdmf_path, parts), (run_dir / LAST_FRAME_NAME, last)):
+        if text is None:
+            continue
+        try:
+            atomic_write_text(path, "\n".join(text))
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write ({' '.join(str(exc).split())})") from None
     return xdmf_path
