@@ -365,13 +365,23 @@ def demo_path() -> Path:
 
 
 def _description(path: Path) -> str:
-    """The first comment line of a config file (its one-line description), without the ``#``."""
+    """The first sentence of a config file's leading comment (its description), without the ``#``s:
+    the comment lines are joined, so a sentence that runs over two lines is not cut."""
+    lines = []
     for line in path.read_text(encoding="utf-8").splitlines():
-        if line.startswith("#"):
-            return line.lstrip("#").strip()
-        if line.strip():
+        if not line.startswith("#"):
             break
-    return ""
+        lines.append(line.lstrip("#").strip())
+    text = " ".join(x for x in lines if x)
+    # the first sentence: it ends at ". " or "? " before a capital, a backquote or a path, not after
+    # an abbreviation ("Eqs.", "ref.": a word of at most four letters)
+    for k in range(len(text) - 2):
+        if text[k] in ".?" and text[k + 1] == " " and (text[k + 2].isupper() or text[k + 2] in "`δ("
+                                                         or text.startswith("docs/", k + 2)):
+            word = text[:k].split(" ")[-1]
+            if text[k] == "?" or not (word.isalpha() and len(word) <= 4):
+                return text[:k + 1]
+    return text
 
 
 def shipped_configs() -> list[tuple[str, Path, str]]:

@@ -365,6 +365,9 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         if source_spec is not None:
             from .source import read_source
 
+            if cfg["run.from"] != source_spec:   # the run's config.toml says where it started
+                cfg = cfg.with_overrides({"run.from": source_spec})
+
             source = read_source(source_spec)
             if Path(source.record["run"]) == run_dir.resolve():
                 raise InputError(f"--from {source_spec}: the source is the run directory itself; use --resume")

@@ -174,9 +174,8 @@ def main():
     if hasattr(st, "evaluate"):
         ev = st.evaluate(force_build=False)
         nover = int((ev.pair_out[:ev.n_pairs, 4] > 0).sum())
-    else:
-        sim._evaluate(force_build=False)
-        nover = int((sim.nb_api.pair_out[:int(sim.nb_api.nl_int[0]), 4] > 0).sum())
+    else:                 # an older drumsim: its evaluator was not public
+        nover = "n/a"
     grains = int((st.grain >= 0).sum())
     print(f"{label}: {sim.n} bodies ({grains} in grains), {len(st.link_ij)} links, listed pairs {npairs}, "
           f"box-pass {npass}, overlapping {nover}; δt = {st.dt:g} s; {'CPU' if args.cpu_time else 'wall'} time, "

@@ -25,13 +25,21 @@ def test_a_checkout_reads_the_shipped_configs_from_configs():
     assert not (ROOT / "drumsim" / "data" / "configs").exists()
 
 
-def test_shipped_configs_are_every_file_under_configs_with_its_first_comment_line():
+def test_shipped_configs_are_every_file_under_configs_with_the_first_sentence_of_its_comment():
     listed = {name: (path, desc) for name, path, desc in shipped_configs()}
     files = {p.relative_to(CONFIGS).with_suffix("").as_posix() for p in CONFIGS.rglob("*.toml")}
     assert set(listed) == files and {"paper", "compare/disks", "sweeps/smoke"} <= files
     for name, (path, desc) in listed.items():
-        first = next(line for line in path.read_text(encoding="utf-8").splitlines() if line.startswith("#"))
-        assert desc == first.lstrip("# ").strip() and desc, name
+        lines = []
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if not line.startswith("#"):
+                break
+            lines.append(line.lstrip("#").strip())
+        comment = " ".join(x for x in lines if x)
+        assert desc and comment.startswith(desc), name          # a prefix of the leading comment
+        assert desc == comment or desc[-1] in ".?", name          # cut at a sentence's end only
+    # a sentence running over two comment lines is not cut at the line's end, nor at "Eqs."
+    assert listed["compare/disks"][1] == "Comparison run: disks (paper §1, Eqs. 2–6; θ_c ≈ 8° in the paper's ref. 19)."
 
 
 def test_find_config_resolves_names_and_leaves_files_alone(tmp_path, monkeypatch):

@@ -58,6 +58,9 @@ def test_keep_checkpoints_keeps_the_last_k(source):
 def test_from_a_run_starts_from_its_last_checkpoint_bit_for_bit(source, tmp_path):
     run, code = new_run(tmp_path, str(source))
     assert code == 0
+    # the run's config.toml says where it started (run.from), so that it can be run again
+    from drumsim.io.rundir import read_run_config
+    assert read_run_config(run)["run.from"] == str(source)
     src, src_attrs = read_checkpoint(source / "checkpoint.h5")
     (step0, path0), *_ = kept_checkpoints(run)
     assert step0 == 0

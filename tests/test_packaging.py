@@ -112,7 +112,7 @@ def test_the_shipped_tests_run_from_the_unpacked_sdist(sdist_build):
     _, _, unpacked = sdist_build
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_configs.py",
-                        "-k", "checkout_reads or first_comment_line or config_reference_is_up_to_date"],
+                        "-k", "checkout_reads or first_sentence_of_its_comment or config_reference_is_up_to_date"],
                        cwd=unpacked, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and "3 passed" in r.stdout, r.stdout[-3000:] + r.stderr[-2000:]
 
