@@ -517,8 +517,9 @@ def describe_keys(fmt: str = "plain") -> str:
     import json
 
     rows = key_rows()
-    if fmt == "json":
-        return json.dumps(rows, indent=1, ensure_ascii=False) + "\n"
+    if fmt == "json":   # defaults as JSON values (numbers, strings, booleans), not as TOML text
+        typed = [{**r, "default": KEYS[r["key"]].default} for r in rows]
+        return json.dumps(typed, indent=1, ensure_ascii=False) + "\n"
     if fmt == "plain":
         w = {c: max(len(c), *(len(r[c]) for r in rows)) for c in COLUMNS[:-1]}
         lines = ["  ".join(c.ljust(w[c]) if c in w else c for c in COLUMNS).rstrip()]

@@ -74,7 +74,8 @@ def test_describe_keys_lists_every_key_with_default_and_range():
     rows = json.loads(describe_keys("json"))
     assert [r["key"] for r in rows] == list(KEYS)
     by = {r["key"]: r for r in rows}
-    assert by["grains.fill"]["range"] == "[0, 1]" and by["grains.fill"]["default"] == "0.5"
+    assert by["grains.fill"]["range"] == "[0, 1]" and by["grains.fill"]["default"] == 0.5   # a JSON number
+    assert by["seed"]["default"] == 1 and by["time.dt"]["default"] == "auto" and by["output.contacts"]["default"] is False
     assert by["grains.shape"]["range"] == '"squares" | "disks" | "compound"'
     assert by["time.dt"]["range"] == '(0, 0.01] or "auto"' and by["time.dt"]["unit"] == "s"
     assert by["drum.diameter"]["range"] == "> 0" and by["drum.diameter"]["unit"] == "cm"
