@@ -9,8 +9,8 @@ centroid of the overlap (cm). Summed over the contacts of a body, with the torqu
 (point − centroid) × force, they are the contact part of the force kernel's result on that state.
 
 Computed here from the state, with the force kernel's own public functions
-(:func:`drumsim.forces.contacts.contact_force_xy`, :func:`drumsim.geometry.tri_overlap_xy`), by
-an O(N²) pass over the bodies' bounding circles: it reads the state and writes nothing of the
+(:func:`drumsim.forces.contacts.contact_force_xy`, :func:`drumsim.geometry.tri_overlap_xy`), over
+the pairs whose bounding circles meet (the engine's cell-list builder, O(N)): it reads the state and writes nothing of the
 simulation's, so a run with contacts on is the same run, bit for bit, as one without.
 
 Only the triangle model (``grains.shape = "squares"``) has these contacts: the disk models'
@@ -25,6 +25,7 @@ from numba import njit
 from drumsim.errors import InputError
 from drumsim.forces.contacts import contact_force_xy
 from drumsim.geometry import tri_overlap_xy, world_vertices
+from drumsim.neighbors import build_pairs
 
 __all__ = ["frame_contacts", "contacts_of_state", "check_contacts_config", "SHAPES_WITH_CONTACTS"]
 
@@ -40,39 +41,53 @@ def check_contacts_config(cfg) -> None:
 
 
 @njit(cache=True)
-def _contacts(wv, pos, rb, grain, size, Y, bodies, force, point):
+def _contacts(wv, pos, size, Y, pairs, npairs, bodies, force, point):
     """Fill bodies [cap, 2], force [cap, 2] (dyn, on b) and point [cap, 2] (cm) with the overlapping
-    pairs, a < b in increasing order; returns their count (> cap: call again with more room)."""
-    n = pos.shape[0]
+    pairs among the ``npairs`` candidate pairs [K, 2] (a < b, in increasing order); returns their
+    count (> cap: call again with more room)."""
     cap = bodies.shape[0]
     m = 0
-    for a in range(n):
-        for b in range(a + 1, n):
-            if grain[a] == grain[b]:  # the kernel's rule: no self-contact, no wall–wall contact
-                continue
-            dx = pos[b, 0] - pos[a, 0]
-            dy = pos[b, 1] - pos[a, 1]
-            r = rb[a] + rb[b]
-            if dx * dx + dy * dy >= r * r:  # bounding circles apart: no overlap possible
-                continue
-            fbx, fby, _, _, q, _, _ = contact_force_xy(
+    for k in range(npairs):
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        fbx, fby, _, _, q, _, _ = contact_force_xy(
+            wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
+            wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1],
+            pos[a, 0], pos[a, 1], pos[b, 0], pos[b, 1], Y, min(size[a], size[b]))
+        if q <= 0.0:
+            continue
+        if m < cap:
+            _, cx, cy, _, _, _ = tri_overlap_xy(
                 wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
-                wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1],
-                pos[a, 0], pos[a, 1], pos[b, 0], pos[b, 1], Y, min(size[a], size[b]))
-            if q <= 0.0:
-                continue
-            if m < cap:
-                _, cx, cy, _, _, _ = tri_overlap_xy(
-                    wv[a, 0, 0], wv[a, 0, 1], wv[a, 1, 0], wv[a, 1, 1], wv[a, 2, 0], wv[a, 2, 1],
-                    wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1])
-                bodies[m, 0] = a
-                bodies[m, 1] = b
-                force[m, 0] = fbx
-                force[m, 1] = fby
-                point[m, 0] = cx
-                point[m, 1] = cy
-            m += 1
+                wv[b, 0, 0], wv[b, 0, 1], wv[b, 1, 0], wv[b, 1, 1], wv[b, 2, 0], wv[b, 2, 1])
+            bodies[m, 0] = a
+            bodies[m, 1] = b
+            force[m, 0] = fbx
+            force[m, 1] = fby
+            point[m, 0] = cx
+            point[m, 1] = cy
+        m += 1
     return m
+
+
+def _candidate_pairs(pos, rb, grain):
+    """The body pairs whose bounding circles meet (different grains, not two wall bodies), sorted,
+    from the engine's own cell-list builder (drumsim.neighbors.build_pairs, no skin)."""
+    n = len(pos)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64), 0
+    cell = 2.0 * float(rb.max()) if rb.max() > 0 else 1.0
+    lo = float(pos.min()) - cell
+    ncell = int(np.ceil((float(pos.max()) - lo) / cell)) + 2
+    cell_start = np.zeros(ncell * ncell + 1, dtype=np.int64)
+    scratch = (np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+    cap = max(16, 8 * n)
+    while True:
+        pairs = np.zeros((cap, 2), dtype=np.int64)
+        count = build_pairs(pos, rb, grain, 0.0, lo, cell, ncell, cell_start, *scratch, pairs)
+        if count <= cap:
+            return pairs, count
+        cap = count
 
 
 def contacts_of_state(position, angle, vertices, radius, grain, size, Y) -> dict:
@@ -83,11 +98,12 @@ def contacts_of_state(position, angle, vertices, radius, grain, size, Y) -> dict
     pos = np.ascontiguousarray(position, dtype=np.float64)
     ang = np.ascontiguousarray(angle, dtype=np.float64)
     verts = np.ascontiguousarray(vertices, dtype=np.float64)
+    rb = np.ascontiguousarray(radius, dtype=np.float64)
+    grain = np.ascontiguousarray(grain, dtype=np.int64)
     wv = np.empty((len(pos), 3, 2))
     world_vertices(pos, ang, verts, wv)
-    args = (wv, pos, np.ascontiguousarray(radius, dtype=np.float64),
-            np.ascontiguousarray(grain, dtype=np.int64), np.ascontiguousarray(size, dtype=np.float64),
-            float(Y))
+    pairs, npairs = _candidate_pairs(pos, rb, grain)
+    args = (wv, pos, np.ascontiguousarray(size, dtype=np.float64), float(Y), pairs, npairs)
     cap = max(16, 4 * len(pos))
     while True:
         bodies = np.empty((cap, 2), dtype=np.int64)
