@@ -85,6 +85,8 @@ def _read_frame(path: Path, t: float, frame_interval: float, where: str, kept: s
             s_val = f["observables/drum_angle/value"][...]
     except (OSError, KeyError) as exc:
         raise InputError(f"{where}: {path} is not a readable drumsim trajectory ({exc})") from None
+    if s_step.size == 0 or s_step.shape != s_val.shape:
+        raise InputError(f"{where}: {path} has no ring-angle samples (observables/drum_angle) to place the wall")
     hit = np.flatnonzero(s_step == steps[k])
     # the ring's phase at the frame: the sample of the same step (exact), else between samples
     # (Ω is constant within a segment, so linear in the step)
@@ -99,8 +101,9 @@ def read_source(spec: str) -> SourceState:
 
     run_dir, t = parse_from(spec)
     where = f"--from {spec}"
-    if not run_dir.is_dir():
-        raise InputError(f"{where}: {run_dir} is not a run directory")
+    if not run_dir.is_dir() or not (run_dir / "config.toml").is_file():
+        raise InputError(f"{where}: {run_dir} is not a run directory (it needs config.toml and a checkpoint "
+                         f"or trajectory)")
     cfg = read_run_config(run_dir)
     dt = cfg["time.dt"]
     config_hash = _config_hash(cfg.to_toml())

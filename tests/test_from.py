@@ -143,10 +143,12 @@ def test_from_a_time_outside_the_trajectory_is_exit_2(source, tmp_path):
 
 @pytest.mark.parametrize("spec, words", [
     ("{tmp}/nothing", ["not a run directory"]),
+    ("{tmp}/empty", ["not a run directory", "config.toml"]),
     ("{src}:soon", ["TIME", "'soon'"]),
     ("{src}:-1", ["TIME", ">= 0"]),
-], ids=["missing", "not-a-number", "negative"])
+], ids=["missing", "not-a-run", "not-a-number", "negative"])
 def test_from_bad_specs_are_one_line(source, tmp_path, capsys, spec, words):
+    (tmp_path / "empty").mkdir()
     _, code = new_run(tmp_path, spec.format(tmp=tmp_path, src=source))
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and all(w in err for w in words), err
