@@ -87,8 +87,9 @@ LANES = 4
 # up to this many listed pairs the box test is a branch (gather_pair_block_branchy): the branch
 # predictor learns its outcomes, which change little from one step to the next; beyond, it cannot,
 # and the branch-free compaction (gather_pair_block) is faster. Measured on the 2-vCPU Xeon of
-# docs/PERFORMANCE.md between 6,000 (branch 4.9, compaction 5.8 ns per pair) and 26,000 pairs
-# (8.8 against 6.0). The two give the same blocks, so the choice changes no result.
+# docs/PERFORMANCE.md between 6,000 (branch 5.4, compaction 5.8 ns per pair) and 26,000 pairs
+# (10.0 against 6.0; scripts/profile_step.py prints both for a case). The two give the same
+# blocks, so the choice changes no result.
 PREDICTABLE_PAIRS = 12_000
 
 
@@ -235,9 +236,9 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     Two passes: the box test compacts the passing indices without a branch, then their data are
     gathered. Bounding boxes are tighter than the list's circles for triangles, and about half of
     the listed pairs stop here, at random: as a branch the test is mispredicted every other pair
-    once the list is too long for the predictor to learn its pattern (10.8 against 6.1 ns per
-    listed pair at 54,000 pairs, 8.8 against 6.0 at 26,000; at 6,000 the branch wins, 4.9 against
-    5.8: gather_pair_block_branchy, PREDICTABLE_PAIRS; docs/PERFORMANCE.md).
+    once the list is too long for the predictor to learn its pattern (11.1 against 6.2 ns per
+    listed pair at 54,000 pairs, 10.0 against 6.0 at 26,000; at 6,000 the branch wins, 5.4 against
+    5.8: gather_pair_block_branchy, PREDICTABLE_PAIRS; scripts/profile_step.py, docs/PERFORMANCE.md).
     """
     m = 0
     for k in range(lo, hi):
@@ -524,7 +525,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
     """Same as advance_serial over Numba's threads, in four parallel regions per step: predict,
     frames, the force lanes (pairs and links), and the sum of the lanes with the corrector. (One
     region per kernel: Numba has no barrier inside one, and the per-body kernels only vectorise as
-    loops over all bodies from index 0; blocks of them ran 1.6–2.4× slower.) The ring drive and the
+    loops over all bodies from index 0; blocks of them ran slower.) The ring drive and the
     pair-list rebuild run on one thread between them. lane_force [LANES, N, 3] scratch; cand, pX,
     pR, lX, lR need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial
     sums)."""

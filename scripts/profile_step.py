@@ -80,6 +80,16 @@ def _pair_gather(pairs, npairs, gear, wv, box, size, cand, X):
 
 
 @njit
+def _gather_with(branchy, pairs, npairs, gear, wv, box, size, cand, X):
+    """Every chunk's box test and gather with one of the two gathers (PREDICTABLE_PAIRS picks)."""
+    for lo in range(0, npairs, SOA_CHUNK):
+        if branchy:
+            _GATHER_BRANCHY(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
+        else:
+            E.gather_pair_block(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
+
+
+@njit
 def _hot_kernel(m, X, Y, R, times):
     """The SIMD kernel ``times`` times over one gathered block (in cache, as in the step)."""
     for _ in range(times):
@@ -170,6 +180,13 @@ def main():
         extra.append(f"pairs = box test and gather {t_gather:.1f} µs ({t_gather * 1e3 / npairs:.1f} ns per listed "
                      f"pair) + SIMD kernel and sums {t_pairs - t_gather:.1f} µs; the kernel takes {ns:.1f} ns per "
                      f"box-passing pair")
+        if hasattr(E, "gather_pair_block_branchy"):
+            t_br = timed(_gather_with, True, b.pairs, npairs, *state, st.size, b.cand, b.pX, reps=reps)
+            t_bf = timed(_gather_with, False, b.pairs, npairs, *state, st.size, b.cand, b.pX, reps=reps)
+            extra.append(f"the two gathers on this list: the box test as a branch {t_br * 1e3 / npairs:.2f}, "
+                         f"branch-free {t_bf * 1e3 / npairs:.2f} ns per listed pair (the step takes the "
+                         f"{'branch' if npairs <= E.PREDICTABLE_PAIRS else 'branch-free'} one: "
+                         f"PREDICTABLE_PAIRS = {E.PREDICTABLE_PAIRS:,})")
     npass = _box_pass(b.pairs, npairs, st.box)
     if hasattr(st, "evaluate"):
         ev = st.evaluate(force_build=False)
