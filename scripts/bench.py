@@ -100,9 +100,14 @@ def case_simulation(name: str, threads: int = 1):
     path = CACHE / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.npz"
     sim = Simulation(cfg, threads=threads, parallel=threads > 1)
     if path.exists():
-        z = np.load(path)
-        sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]), int(z["settle_steps"]))
-        return sim, 0.0
+        try:
+            z = np.load(path)
+            sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]),
+                        int(z["settle_steps"]))
+            return sim, 0.0
+        except Exception as exc:   # a cache file cut short or from another scenario: make it again
+            print(f"# {path}: unusable ({type(exc).__name__}); making the state again", file=sys.stderr)
+            sim = Simulation(cfg, threads=threads, parallel=threads > 1)
     t0 = time.perf_counter()
     # settle: until at rest (settle_steps is set then), or the fixed time (the settle segment's end)
     while sim.settle_steps is None and sim.step < sim.schedule[0].end:
