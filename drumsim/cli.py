@@ -167,7 +167,9 @@ def config_cmd(config, sets, fmt):
         return 0
     if fmt not in (None, "toml", "json"):
         raise InputError(f"--format {fmt}: with a CONFIG the formats are toml and json")
-    cfg = load_config(find_config(config) if config else None, parse_set(sets))
+    from .stability import resolve
+
+    cfg = resolve(load_config(find_config(config) if config else None, parse_set(sets)))
     if fmt == "json":
         import json
 

@@ -12,7 +12,7 @@ import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 try:
     import tomllib
@@ -34,10 +34,14 @@ class Key:
     kind: str                 # "int" | "float" | "str" | "bool" | "float_auto" | "int_auto" | "float_list"
     lo: float | None = None   # inclusive lower bound
     hi: float | None = None   # inclusive upper bound
-    choices: tuple = ()
+    choices: tuple | Callable = ()   # or a function giving them (the registry's grain models)
     positive: bool = False    # strictly > 0
     doc: str = ""
     unit: str = ""
+
+    def allowed(self) -> tuple:
+        """The allowed values, read when asked: a model registered later is among them."""
+        return tuple(self.choices() if callable(self.choices) else self.choices)
 
 
 # The fidelity study's default (docs/FIDELITY.md): grains that keep their shape under their own weight.
@@ -69,8 +73,9 @@ SCHEMA: dict[str, Any] = {
         "gravity": Key(981.0, "float", positive=True, unit="cm s-2", doc="gravitational acceleration (along −y)"),
     },
     "grains": {
-        "shape": Key("squares", "str", choices=model_names(), unit="-",
-                     doc="grain model (drumsim/models/): squares of 4 triangles, Hertz disks, five-disk compound grains"),
+        "shape": Key("squares", "str", choices=model_names, unit="-",
+                     doc="grain model, one folder of drumsim/models/ each (docs/ARCHITECTURE.md): the paper's "
+                         "squares of 4 triangles and its comparison models"),
         "fill": Key(0.5, "float", lo=0.0, hi=1.0, unit="1", doc="fraction of the drum area the settled bed occupies"),
         "n_grains": Key(0, "int", lo=0, hi=MAX_GRAINS, unit="1", doc="number of grains; 0 = from fill"),
         "size_min": Key(0.1, "float", positive=True, unit="cm", doc="smallest grain size (uniform in [min, max])"),
@@ -244,10 +249,11 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
     elif key.kind == "str":
         if not isinstance(value, str):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a string")
-    if key.choices:
-        ok = any(abs(value - c) < 1e-12 for c in key.choices) if key.kind == "float" else value in key.choices
+    choices = key.allowed()
+    if choices:
+        ok = any(abs(value - c) < 1e-12 for c in choices) if key.kind == "float" else value in choices
         if not ok:
-            allowed = ", ".join(_fmt(c) for c in key.choices)
+            allowed = ", ".join(_fmt(c) for c in choices)
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: allowed values are {allowed}")
     if key.positive and not value > 0:
         raise InputError(f"config key '{dotted}' = {value}: must be > 0")
@@ -307,7 +313,10 @@ def read_toml(path) -> dict:
 
 
 class Config:
-    """A validated, resolved configuration. ``cfg["grains.fill"]``, ``cfg.grains.fill``."""
+    """A validated configuration, every default filled in: ``cfg["grains.fill"]``, ``cfg.grains.fill``.
+    Values that depend on the grain model may still read "auto" (``drum.wall_elements``,
+    ``time.dt``): ``drumsim.stability.resolve`` turns them into numbers; the runner and
+    ``Simulation`` call it, config.py builds nothing."""
 
     def __init__(self, flat: dict[str, Any], source: str | None = None):
         self._flat = dict(flat)
@@ -349,7 +358,7 @@ class Config:
     def with_overrides(self, overrides: dict[str, Any]) -> "Config":
         flat = dict(self._flat)
         flat.update(overrides)
-        return resolve(validate(flat, self.source))
+        return validate(flat, self.source)
 
 
 class _Section:
@@ -384,9 +393,13 @@ def _cross_checks(c: dict[str, Any]):
     if c["drum.wall_size"] > 0.25 * c["drum.diameter"]:
         raise InputError(f"config key 'drum.wall_size' = {c['drum.wall_size']:g}: must be <= drum.diameter/4 "
                          f"= {0.25 * c['drum.diameter']:g}")
-    if c["output.contacts"] and c["grains.shape"] != "squares":  # drumsim.io.contacts.SHAPES_WITH_CONTACTS
-        raise InputError(f"config key 'output.contacts' = true: per-contact output exists for grains.shape = "
-                         f"'squares', not {c['grains.shape']!r}; set output.contacts = false")
+    if c["output.contacts"]:
+        from .models import get, with_contacts   # the model declares whether it has this output
+
+        if get(c["grains.shape"]).contacts is None:
+            raise InputError(f"config key 'output.contacts' = true: per-contact output exists for grains.shape = "
+                             f"{' | '.join(repr(n) for n in with_contacts())}, not {c['grains.shape']!r}; "
+                             f"set output.contacts = false")
     lo, hi, d = c["schedule.omega_min"], c["schedule.omega_max"], c["schedule.omega_step"]
     if (hi - lo) / d + 1 > MAX_STAGES:
         raise InputError(f"config key 'schedule.omega_step' = {d:g}: (omega_max − omega_min)/omega_step = "
@@ -475,7 +488,7 @@ def load_config(path=None, overrides: dict[str, Any] | None = None) -> Config:
         if "grains.fill" in overrides:
             flat.pop("grains.n_grains", None)
         flat.update(overrides)
-    return resolve(validate(flat, src))
+    return validate(flat, src)
 
 
 def _one_of_fill_and_count(flat: dict, where: str) -> None:
@@ -485,30 +498,8 @@ def _one_of_fill_and_count(flat: dict, where: str) -> None:
                          f"{_fmt(flat['grains.n_grains'])}: give one of them")
 
 
-def resolve(cfg: Config) -> Config:
-    """Resolve the values that depend on the grain model: ``drum.wall_elements = "auto"`` becomes
-    the model's count for this drum (``models.get(shape).wall_elements``), then ``time.dt = "auto"``
-    a number (``stability.auto_dt``, on the scenario with that wall). The resolved config is what a
-    run records in its config.toml."""
-    if cfg["drum.wall_elements"] == "auto":
-        from .models import get
-        n = get(cfg["grains.shape"]).wall_elements(cfg)
-        hi = KEYS["drum.wall_elements"].hi
-        if n > hi:   # say which key the user set: the drum's size, not the count left on "auto"
-            raise InputError(f"config key 'drum.diameter' = {cfg['drum.diameter']:g} cm needs {n} wall elements of "
-                             f"drum.wall_size = {cfg['drum.wall_size']:g} cm (drum.wall_elements = \"auto\"); at most "
-                             f"{hi:g}: a smaller drum or larger wall elements")
-        return cfg.with_overrides({"drum.wall_elements": n})
-    if cfg["time.dt"] == "auto":
-        from .stability import auto_dt
-        flat = cfg.flat()
-        flat["time.dt"] = 1e-6   # a placeholder: the bisection starts from it and doubles
-        return cfg.with_overrides({"time.dt": auto_dt(Config(flat, cfg.source))})
-    return cfg
-
-
 def config_from_text(text: str) -> Config:
-    return resolve(validate(_flatten(tomllib.loads(text))))
+    return validate(_flatten(tomllib.loads(text)))
 
 
 # ------------------------------------------------------------------ the schema, for people to read
@@ -524,8 +515,8 @@ def _toml_value(v) -> str:
 
 def key_range(key: Key) -> str:
     """The allowed values of a key as people write them: "squares | disks", "[0, 1]", "> 0", "(0, 1]"."""
-    if key.choices:
-        return " | ".join(_toml_value(c) for c in key.choices)
+    if key.allowed():
+        return " | ".join(_toml_value(c) for c in key.allowed())
     def num(v):
         return str(int(v)) if key.kind == "int" else f"{v:g}"
 

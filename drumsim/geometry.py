@@ -108,7 +108,7 @@ def tri_overlap_xy(ox, oy, wa1x, wa1y, wa2x, wa2y, wb0x, wb0y, wb1x, wb1y, wb2x,
     ⅓∮… over those pieces without assembling the polygon (no buffer, no branches on vertex order).
     Each piece is found by clipping an edge against the other triangle's three half-planes. Disjoint
     triangles give empty pieces, so no separate rejection test is needed. Scalars in, scalars out,
-    and no branch: a loop over pairs of it vectorises (forces.contacts.contact_forces_soa).
+    and no branch: a loop over pairs of it vectorises (models/squares/contact.py, contact_forces_soa).
     Coordinates are taken relative to a's first vertex to limit round-off.
     """
     ax1 = wa1x - ox

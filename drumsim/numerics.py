@@ -1,6 +1,7 @@
 """The Gear predictor–corrector as a linear map, its spectral radius, and the bisection for the
 largest stable step (docs/STABILITY.md, docs/MODELS.md §5). One home for what the stability check
-of every model and scripts/stability_study.py use. Plain numpy, no Numba. Units: δt in s, K in
+of every model and scripts/stability_study.py use. Plain numpy (no kernels of its own); the
+corrector coefficients are integrate.py's. Units: δt in s, K in
 dyn/cm (or dyn·cm/rad), C in g/s, M in g (or g·cm²), ω in 1/s.
 
 One Gear step (integrate.py) applied to M q̈ = −K q − C q̇ is linear in the 6-value stack of scaled
@@ -15,6 +16,8 @@ import math
 
 import numpy as np
 
+from .integrate import corrector_coefficients
+
 # a spectral radius this close above 1 is round-off of a neutral mode, not growth
 RADIUS_TOLERANCE = 1e-9
 
@@ -22,7 +25,7 @@ RADIUS_TOLERANCE = 1e-9
 def gear_matrices(c0: float):
     """(corrector coefficients [6], Pascal predictor [6, 6]) of the 6-value Gear scheme with
     position coefficient ``c0`` (3/16 or 3/20)."""
-    coef = np.array([c0, 251.0 / 360.0, 1.0, 11.0 / 18.0, 1.0 / 6.0, 1.0 / 60.0])
+    coef = corrector_coefficients(c0)
     pascal = np.array([[math.comb(j, i) if j >= i else 0 for j in range(6)] for i in range(6)], float)
     return coef, pascal
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .engine import SPECIES_WALL_DRIVEN
+from .models.common.constants import SPECIES_WALL_DRIVEN
 
 
 @dataclass(frozen=True)
@@ -33,30 +33,49 @@ class Field:
     doc: str
 
 
-# Per-sample observables, in the order of /observables/<name> (docs/RUNDIR.md). The slots are where
-# measure() puts them; values_from_out() reads them back with this table.
-OBSERVABLES = (
+# measured by the kernel: the slot is set from the table (None: set from the schedule)
+MEASURED = -1
+
+
+def _with_slots(fields):
+    """The table with each MEASURED field's slot set: consecutive, in table order, a vector field
+    taking one slot per component. Returns (fields, the length of measure()'s out array)."""
+    out, nxt = [], 0
+    for f in fields:
+        if f.slot == MEASURED:
+            f = Field(f.name, f.unit, f.shape, f.dtype, nxt, f.doc)
+            nxt += f.shape[0] if f.shape else 1
+        out.append(f)
+    return tuple(out), nxt
+
+
+# Per-sample observables, in the order of /observables/<name> (docs/RUNDIR.md). measure() puts them
+# at their slots; values_from_out() reads them back with this table.
+OBSERVABLES, OUT_SIZE = _with_slots((
     Field("omega", "s-1", (), np.float64, None, "Ω of the drum, clockwise positive"),
     Field("drum_angle", "rad", (), np.float64, None, "angle the ring has turned, clockwise positive"),
     Field("stage", None, (), np.int64, None, "-1 while settling/relaxing, 0, 1, ... measured stages"),
     Field("branch", None, (), np.int64, None, "+1 up, -1 down, 0 before the first stage"),
-    Field("flow_pos", "g cm s-1", (), np.float64, 0, "sum over grains of max(0, M v_x)"),
-    Field("flow_neg", "g cm s-1", (), np.float64, 1, "sum over grains of max(0, -M v_x)"),
-    Field("theta_com", "rad", (), np.float64, 2,
+    Field("flow_pos", "g cm s-1", (), np.float64, MEASURED, "sum over grains of max(0, M v_x)"),
+    Field("flow_neg", "g cm s-1", (), np.float64, MEASURED, "sum over grains of max(0, -M v_x)"),
+    Field("theta_com", "rad", (), np.float64, MEASURED,
           "atan2(-x_com, -y_com) of the grains' centre of mass about the drum centre: positive "
           "when the bed rises on the left (a clockwise drum)"),
-    Field("com", "cm", (2,), np.float64, 3, "the grains' centre of mass"),
-    Field("kinetic_energy", "g cm+2 s-2", (), np.float64, 5, "translational + rotational, bodies not driven"),
-    Field("beam_energy", "g cm+2 s-2", (), np.float64, 6, "elastic energy of the beams"),
-    Field("n_contacts", None, (), np.int64, 7, "overlapping body pairs"),
-    Field("max_overlap", None, (), np.float64, 8, "largest overlap depth over the smaller grain size"),
-    Field("mean_overlap", None, (), np.float64, 9, "mean overlap depth over the smaller grain size"),
-    Field("n_fallback", None, (), np.int64, 10, "contacts that used the containment fallback"),
-    Field("wall_torque", "g cm+2 s-2", (), np.float64, 11,
+    Field("com", "cm", (2,), np.float64, MEASURED, "the grains' centre of mass"),
+    Field("kinetic_energy", "g cm+2 s-2", (), np.float64, MEASURED, "translational + rotational, bodies not driven"),
+    Field("beam_energy", "g cm+2 s-2", (), np.float64, MEASURED, "elastic energy of the beams"),
+    Field("n_contacts", None, (), np.int64, MEASURED, "overlapping body pairs"),
+    Field("max_overlap", None, (), np.float64, MEASURED, "largest overlap depth over the smaller grain size"),
+    Field("mean_overlap", None, (), np.float64, MEASURED, "mean overlap depth over the smaller grain size"),
+    Field("n_fallback", None, (), np.int64, MEASURED, "contacts that used the containment fallback"),
+    Field("wall_torque", "g cm+2 s-2", (), np.float64, MEASURED,
           "torque the ring exerts on the rest about the centre, clockwise positive"),
-)
-# the length of measure()'s out array
-OUT_SIZE = 12
+))
+SLOT = {f.name: f.slot for f in OBSERVABLES if f.slot is not None}
+# measure()'s slots as module globals (Numba freezes them into the kernel)
+_FLOW_POS, _FLOW_NEG, _THETA, _COM = SLOT["flow_pos"], SLOT["flow_neg"], SLOT["theta_com"], SLOT["com"]
+_KE, _BEAM, _NC, _DMAX = SLOT["kinetic_energy"], SLOT["beam_energy"], SLOT["n_contacts"], SLOT["max_overlap"]
+_DMEAN, _NFB, _TORQUE = SLOT["mean_overlap"], SLOT["n_fallback"], SLOT["wall_torque"]
 
 # Per-frame, per-body fields /particles/bodies/<name>/value [T, N, *shape].
 FRAME_FIELDS = (
@@ -73,7 +92,7 @@ BODY_FIELDS = (
           "areal moment of inertia about the body's centroid, per cm of depth"),
     Field("grain", None, (), np.int64, None, "grain index of the body, -1 for wall bodies"),
     Field("species", None, (), np.int64, None,
-          "0 grain triangle, 1 grain disk, 2 free wall body, 3 driven wall body (engine.SPECIES_*)"),
+          "0 grain triangle, 1 grain disk, 2 free wall body, 3 driven wall body (models/common/constants.py, SPECIES_*)"),
     Field("shape/vertices", "cm", (3, 2), np.float64, None,
           "body-frame triangle vertices about the centroid (zeros for disks)"),
     Field("shape/radius", "cm", (), np.float64, None,
@@ -112,8 +131,9 @@ def values_from_out(out, omega, drum_angle, stage, branch) -> dict:
 
 @njit(cache=True)
 def measure(gear, mass, inertia, grain, species, n_grains, force, pair_out, npairs, link_out, dt, out):
-    """Fill ``out`` [12] with flow_pos, flow_neg, theta_com, com_x, com_y, kinetic_energy,
-    beam_energy, n_contacts, max_overlap, mean_overlap, n_fallback, wall_torque, and return the
+    """Fill ``out`` [OUT_SIZE] with the measured observables at their slots (the OBSERVABLES table:
+    flow_pos, flow_neg, theta_com, com, kinetic_energy, beam_energy, n_contacts, max_overlap,
+    mean_overlap, n_fallback, wall_torque), and return the
     largest distance of a grain body from the drum centre (cm; for the escape check).
 
     The ring's torque is the negative of the torque that the rest exerts on the driven bodies about
@@ -158,13 +178,13 @@ def measure(gear, mass, inertia, grain, species, n_grains, force, pair_out, npai
     cx = mx / mt
     cy = my / mt
     beam = 0.0
-    for l in range(link_out.shape[0]):  # link_out columns: fax, fay, ta, tb, energy (engine.py)
+    for l in range(link_out.shape[0]):  # link_out columns: fax, fay, ta, tb, energy (common/constants.py)
         beam += link_out[l, 4]
     nc = 0
     dmax = 0.0
     dsum = 0.0
     nfb = 0.0
-    # pair_out columns: fbx, fby, ta, tb, Q, depth ratio, fallback (engine.py)
+    # pair_out columns: fbx, fby, ta, tb, Q, depth ratio, fallback (common/constants.py)
     for k in range(npairs):
         if pair_out[k, 4] > 0.0:
             nc += 1
@@ -173,16 +193,16 @@ def measure(gear, mass, inertia, grain, species, n_grains, force, pair_out, npai
             if d > dmax:
                 dmax = d
             nfb += pair_out[k, 6]
-    out[0] = fpos
-    out[1] = fneg
-    out[2] = math.atan2(-cx, -cy)   # positive for a clockwise drum: the bed rises on the left
-    out[3] = cx
-    out[4] = cy
-    out[5] = ke
-    out[6] = beam
-    out[7] = nc
-    out[8] = dmax
-    out[9] = dsum / nc if nc > 0 else 0.0
-    out[10] = nfb
-    out[11] = tq
+    out[_FLOW_POS] = fpos
+    out[_FLOW_NEG] = fneg
+    out[_THETA] = math.atan2(-cx, -cy)   # positive for a clockwise drum: the bed rises on the left
+    out[_COM] = cx
+    out[_COM + 1] = cy
+    out[_KE] = ke
+    out[_BEAM] = beam
+    out[_NC] = nc
+    out[_DMAX] = dmax
+    out[_DMEAN] = dsum / nc if nc > 0 else 0.0
+    out[_NFB] = nfb
+    out[_TORQUE] = tq
     return rmax

@@ -29,6 +29,7 @@ from .io.rundir import (CHECKPOINT, RunLock, config_hash, ensure_space, existing
 from .observables import NAMES, SHAPES, UNITS
 from .console import kernels_cached
 from .io.atomic import atomic_write_text
+from .stability import resolve
 from .provenance import RUN_JSON, author, build_provenance, describe, new_record, run_record, utc_now
 
 FAILED_STATE = "failed-state.h5"
@@ -264,7 +265,7 @@ def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool
             raise InputError(f"--resume: {run_dir} holds no run to resume (needs config.toml and {CHECKPOINT})")
         cfg = read_run_config(run_dir)
         if config_path is not None:
-            asked = load_config(config_path, overrides)
+            asked = resolve(load_config(config_path, overrides))
             if asked.to_toml() != cfg.to_toml():
                 diff = sorted(k for k, v in asked.flat().items() if cfg.flat().get(k) != v)
                 raise InputError(f"--resume: {config_path} differs from the config.toml of {run_dir} "
@@ -275,7 +276,7 @@ def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool
                 raise InputError(f"--resume: --set changes the configuration of {run_dir}; a resumed run "
                                  f"keeps its config.toml")
         return cfg, run_dir
-    cfg = load_config(config_path, overrides)
+    cfg = resolve(load_config(config_path, overrides))
     present = existing_outputs(run_dir)
     if present and not overwrite:
         raise InputError(f"run directory {run_dir} already holds drumsim output ({', '.join(present[:4])}); "

@@ -21,7 +21,7 @@ from .config import Config, load_config
 from .errors import BlowUp, InputError
 from .observables import OUT_SIZE, measure, values_from_out
 from .schedule import build_schedule, segment_at, total_steps
-from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, checked_stability_report
+from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, checked_stability_report, resolve
 
 SETTLE_DRAG = 200.0   # 1/s: terminal speed g/c = 5 cm/s while the placed rows settle
 SETTLE_CHECK = 0.01   # s: how often settling asks whether the bed is at rest
@@ -64,8 +64,8 @@ class Simulation:
         Numba threads (None: ``run.threads``); ``parallel``: force the parallel (True) or the
         one-thread (False) kernels, whose force sums differ in round-off; ``check_stability``:
         refuse (InputError) a time step beyond the stability limit or a bed that would be
-        squashed (``run.max_bed_strain``)."""
-        self.cfg = cfg
+        squashed (``run.max_bed_strain``). "auto" values are resolved first (``stability.resolve``)."""
+        self.cfg = cfg = resolve(cfg)
         self.model = models.get(cfg["grains.shape"])
         self.rng = np.random.default_rng(cfg["seed"])
         self.scenario = sc = self.model.build(cfg, self.rng)

@@ -4,7 +4,8 @@ Model-independent: the grain model (drumsim/models/<shape>/stability.py) names i
 linear mode with its highest frequency ω and the largest δt at which the Gear map
 (drumsim/numerics.py) stays stable; δt is stable when it is at most the smallest of them.
 ω_max (1/s) reported is the highest undamped natural frequency of these parts. ``time.dt = "auto"``
-(``auto_dt``) takes ``time.dt_safety`` of that smallest bound.
+(``auto_dt``) takes ``time.dt_safety`` of that smallest bound; ``resolve`` turns a config's "auto"
+values into numbers.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 import numpy as np
 
 from . import models
+from .config import KEYS, Config
 from .errors import InputError
 
 from .geometry import segment_depth  # noqa: F401  (its old home: tests and scripts import it from here)
@@ -57,6 +59,27 @@ def auto_dt(probe) -> float:
     sc = models.get(probe["grains.shape"]).build(probe, np.random.default_rng(probe["seed"]))
     rep = checked_stability_report(probe, sc)
     return floor_sig(probe["time.dt_safety"] * rep["dt_max"], 2)
+
+
+def resolve(cfg: Config) -> Config:
+    """The config with its model-dependent "auto" values made numbers: ``drum.wall_elements``
+    becomes the grain model's count for this drum (``models.get(shape).wall_elements``), then
+    ``time.dt`` the stable step of ``auto_dt`` (on the scenario with that wall). The runner and
+    ``Simulation`` call it; the resolved config is what a run records in its config.toml. A config
+    without "auto" comes back unchanged."""
+    if cfg["drum.wall_elements"] == "auto":
+        n = models.get(cfg["grains.shape"]).wall_elements(cfg)
+        hi = KEYS["drum.wall_elements"].hi
+        if n > hi:   # say which key the user set: the drum's size, not the count left on "auto"
+            raise InputError(f"config key 'drum.diameter' = {cfg['drum.diameter']:g} cm needs {n} wall elements of "
+                             f"drum.wall_size = {cfg['drum.wall_size']:g} cm (drum.wall_elements = \"auto\"); at most "
+                             f"{hi:g}: a smaller drum or larger wall elements")
+        cfg = cfg.with_overrides({"drum.wall_elements": n})
+    if cfg["time.dt"] == "auto":
+        flat = cfg.flat()
+        flat["time.dt"] = 1e-6   # a placeholder: the bisection starts from it and doubles
+        cfg = cfg.with_overrides({"time.dt": auto_dt(Config(flat, cfg.source))})
+    return cfg
 
 
 def stability_report(cfg, sc) -> dict:

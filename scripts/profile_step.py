@@ -38,8 +38,9 @@ os.environ["NUMBA_NUM_THREADS"] = str(ARGS.threads)   # before Numba starts
 
 from numba import njit  # noqa: E402
 
-from drumsim import engine as E  # noqa: E402
-from drumsim.forces.contacts import SOA_CHUNK, contact_forces_soa  # noqa: E402
+from drumsim.models.squares import engine as E  # noqa: E402
+from drumsim.models.common import constants as K  # noqa: E402
+from drumsim.models.squares.contact import SOA_CHUNK, contact_forces_soa  # noqa: E402
 from drumsim.integrate import correct, predict, predict_parallel  # noqa: E402
 from drumsim.simulation import Simulation  # noqa: E402
 
@@ -147,7 +148,7 @@ def main():
             ("frames", timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass, st.prm, f,
                              st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
-             timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[E.P_Y], b.cand, b.pX, b.pR,
+             timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand, b.pX, b.pR,
                    st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, reps=reps)),
             ("sum lanes, correct", timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
                                          st.inv_inertia, half_dt2, st.coef, reps=reps)),
@@ -158,7 +159,7 @@ def main():
             ("correct", timed(correct, g, f, st.inv_mass, st.inv_inertia, half_dt2, st.coef, reps=reps)),
             ("frames", timed(E.frames, st.gear, st.verts, st.wv, st.box, st.mass, st.prm, f, st.trig,
                              reps=reps)),
-            ("pairs", timed(E.pairs_scatter, b.pairs, npairs, *state, st.size, st.prm[E.P_Y], b.cand,
+            ("pairs", timed(E.pairs_scatter, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand,
                             b.pX, b.pR, f, reps=reps)),
             ("links", timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, st.box, inv_dt, st.lX,
                             st.lR, f, reps=reps)),
@@ -176,7 +177,7 @@ def main():
         t_gather = timed(_pair_gather, b.pairs, npairs, *state, st.size, b.cand, b.pX, reps=reps)
         t_pairs = dict(rows)["pairs"]
         m = E.gather_pair_block(b.pairs, 0, min(SOA_CHUNK, npairs), *state, st.size, b.cand[0], b.pX[0])
-        ns = timed(_hot_kernel, m, b.pX[0], st.prm[E.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
+        ns = timed(_hot_kernel, m, b.pX[0], st.prm[K.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
         extra.append(f"pairs = box test and gather {t_gather:.1f} µs ({t_gather * 1e3 / npairs:.1f} ns per listed "
                      f"pair) + SIMD kernel and sums {t_pairs - t_gather:.1f} µs; the kernel takes {ns:.1f} ns per "
                      f"box-passing pair")

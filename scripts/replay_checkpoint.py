@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 from drumsim.config import config_from_text, parse_set
-from drumsim.engine import SPECIES_WALL_FREE
+from drumsim.models.common.constants import SPECIES_WALL_FREE
 from drumsim.io.checkpoint import read_checkpoint
 from drumsim.simulation import Simulation
 

@@ -18,7 +18,7 @@ CHILD = """
 import sys, time
 import numpy as np
 from numba import njit
-from drumsim.forces.contacts import OUT_ROWS, SOA_STRIDE, X_ROWS, contact_forces_soa
+from drumsim.models.squares.contact import OUT_ROWS, SOA_STRIDE, X_ROWS, contact_forces_soa
 X = np.random.default_rng(0).normal(size=X_ROWS * SOA_STRIDE) * 0.1
 R = np.zeros(OUT_ROWS * SOA_STRIDE)
 @njit

@@ -41,7 +41,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.toml"
 
-from drumsim import engine as E                                    # noqa: E402
+from drumsim.models.common import constants as K                                    # noqa: E402
 from drumsim import numerics as N                                  # noqa: E402
 from drumsim import stability as S                                 # noqa: E402
 from drumsim.config import load_config                             # noqa: E402
@@ -210,7 +210,7 @@ def part_matrices(cfg, sc):
     (the same construction as stability.stability_report)."""
     g = int(np.argmin(sc.grain_sizes))
     parts = {"grain beams": list(range(4 * g, 4 * g + 4)),
-             "wall element": [int(np.nonzero(sc.species == E.SPECIES_WALL_FREE)[0][0])]}
+             "wall element": [int(np.nonzero(sc.species == K.SPECIES_WALL_FREE)[0][0])]}
     out = {}
     for name, bodies in parts.items():
         sel = [k for k, (a, b) in enumerate(sc.link_ij) if a in bodies or b in bodies]
@@ -293,7 +293,7 @@ def free_grain_sim(rho, dt, n_grains=1, size=0.1, extra=None):
             "grains.size_max": size, "time.dt": dt, **FREE}
     over.update(extra or {})
     sim = Simulation.from_config(PAPER, overrides=over, threads=1, check_stability=False)
-    sim.stepper.prm[E.P_GY] = 0.0  # drum.gravity must be > 0: switch it off in the kernels' parameters
+    sim.stepper.prm[K.P_GY] = 0.0  # drum.gravity must be > 0: switch it off in the kernels' parameters
     return sim
 
 

@@ -164,15 +164,15 @@ def set_args(overrides):
 def free_sim(n_grains, size=(0.1, 0.1), threads=1, seed=5, **over):
     """A Simulation of ``n_grains`` grains in the tiny drum with gravity switched off (the caller
     places the grains with set_state)."""
-    from drumsim import engine as E
+    from drumsim.models.common import constants as K
     from drumsim.simulation import Simulation
 
     o = {"seed": seed, "grains.n_grains": n_grains, "grains.size_min": size[0], "grains.size_max": size[1],
          **FREE}
     o.update({k.replace("__", "."): v for k, v in over.items()})
     sim = Simulation.from_config(TINY, overrides=o, threads=threads)
-    sim.prm[E.P_GY] = 0.0
-    sim.prm[E.P_GX] = 0.0
+    sim.prm[K.P_GY] = 0.0
+    sim.prm[K.P_GX] = 0.0
     return sim
 
 

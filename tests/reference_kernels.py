@@ -4,9 +4,10 @@ within 1e-12 relative where the summation order changed. Not imported by drumsim
 
 from numba import njit
 
-from drumsim import engine as E
-from drumsim.forces.beams import link_forces_soa
-from drumsim.forces.contacts import SOA_CHUNK, SOA_STRIDE, contact_forces_soa
+from drumsim.models.squares import engine as E
+from drumsim.models.common import constants as K
+from drumsim.models.squares.beams import link_forces_soa
+from drumsim.models.squares.contact import SOA_CHUNK, SOA_STRIDE, contact_forces_soa
 from drumsim.integrate import correct_parallel, predict_parallel
 
 
@@ -95,21 +96,21 @@ def advance_parallel_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, s
                          link_out, force, prm, clock, coef):
     """engine.advance_parallel before 2026-12-15: six parallel regions per step, per-pair and
     per-link rows gathered per body through the CSR indices."""
-    dt = prm[E.P_DT]
+    dt = prm[K.P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
-    omega = prm[E.P_OMEGA]
+    omega = prm[K.P_OMEGA]
     for _ in range(nsteps):
         predict_parallel(gear)
         clock[0] += omega * dt
         E.drive_all(gear, driven, drive_ref, clock[0], omega, dt)
         st = E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
                              cell_start, cell_next, cell_tmp, False, True)
-        if st != E.STATUS_OK:
+        if st != K.STATUS_OK:
             return st
         E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
-        E.pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[E.P_Y], cand, pX, pR, pair_out)
+        E.pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[K.P_Y], cand, pX, pR, pair_out)
         E.links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
         E.gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
         correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
-    return E.STATUS_OK
+    return K.STATUS_OK

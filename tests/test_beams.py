@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import TINY, beam_energy_ref, rot, wrap
-from drumsim.forces.beams import FORM_CONSISTENT, FORM_PAPER, link_force
+from drumsim.models.squares.beams import FORM_CONSISTENT, FORM_PAPER, link_force
 
 E0 = 2e5      # g/s² (E = 1e5 times 2 beams)
 I0 = 1e-4     # cm³
@@ -329,9 +329,9 @@ def test_soa_links_equal_scalar_and_param_blocks():
     block c."""
     import math as _m
 
-    from drumsim.forces.beams import (LINK_OUT_ROWS, LINK_X_ROWS, link_force_cs, link_forces_soa,
+    from drumsim.models.squares.beams import (LINK_OUT_ROWS, LINK_X_ROWS, link_force_cs, link_forces_soa,
                                       link_param_blocks)
-    from drumsim.forces.contacts import SOA_CHUNK, SOA_STRIDE
+    from drumsim.models.squares.contact import SOA_CHUNK, SOA_STRIDE
 
     rng = np.random.default_rng(21)
     n = SOA_CHUNK + 77                          # two blocks, the second partly filled

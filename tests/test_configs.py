@@ -76,7 +76,8 @@ def test_describe_keys_lists_every_key_with_default_and_range():
     by = {r["key"]: r for r in rows}
     assert by["grains.fill"]["range"] == "[0, 1]" and by["grains.fill"]["default"] == 0.5   # a JSON number
     assert by["seed"]["default"] == 1 and by["time.dt"]["default"] == "auto" and by["output.contacts"]["default"] is False
-    assert by["grains.shape"]["range"] == '"squares" | "disks" | "compound"'
+    from drumsim import models
+    assert by["grains.shape"]["range"] == " | ".join(f'"{n}"' for n in models.names())
     assert by["time.dt"]["range"] == '(0, 0.01] or "auto"' and by["time.dt"]["unit"] == "s"
     assert by["drum.diameter"]["range"] == "> 0" and by["drum.diameter"]["unit"] == "cm"
     plain = describe_keys("plain").splitlines()

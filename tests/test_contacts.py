@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import random_triangle, rot, shapely_area, shapely_reference
-from drumsim.forces.contacts import contact_force, contact_force_xy
+from drumsim.models.squares.contact import contact_force, contact_force_xy
 
 Y = 2.0e7
 
@@ -186,7 +186,7 @@ def test_soa_block_equals_scalar_kernel():
     """contact_forces_soa (the SIMD loop the engine runs) gives, column by column, exactly the
     values of contact_force_xy: overlapping, disjoint, containment and concentric pairs mixed, and
     a column count that leaves a remainder after the SIMD lanes."""
-    from drumsim.forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS, contact_forces_soa
+    from drumsim.models.squares.contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS, contact_forces_soa
 
     rng = np.random.default_rng(11)
     rows = []

@@ -15,7 +15,7 @@ from numba import njit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from drumsim.forces.disks import (  # noqa: E402
+from drumsim.models.disks.forces import (  # noqa: E402
     HERTZ_OMEGA_FACTOR,
     compound_layout,
     compound_spin,

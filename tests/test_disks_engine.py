@@ -17,10 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from drumsim import engine as E
+from drumsim.models.common import constants as K
 from drumsim import simulation as S
 from drumsim.errors import InputError
-from drumsim.forces.disks import (compound_layout, compound_spin, compound_torque_forces,
+from drumsim.models.disks.forces import (compound_layout, compound_spin, compound_torque_forces,
                                   disk_pair_force, disk_restitution, spring_force)
 from drumsim import models
 from drumsim.models.base import Scenario
@@ -61,7 +61,7 @@ def disk_bodies(free_pos, free_r, wall_pos=(), wall_r=0.075, compound=None):
             inertia.append(0.0), grain.append(g0 + j), size.append(P)
         for (a, b), L0 in zip(lay.springs, lay.rest_length):
             links.append([first + a, first + b])
-            pars.append([E.LINK_SPRING, L0, 2e5, 10.0, 0, 0, 0, 0, 0])
+            pars.append([K.LINK_SPRING, L0, 2e5, 10.0, 0, 0, 0, 0, 0])
         sizes.append(P)
     nfree = len(pos)
     for p in wall_pos:
@@ -69,8 +69,8 @@ def disk_bodies(free_pos, free_r, wall_pos=(), wall_r=0.075, compound=None):
         pos.append([p[0], p[1], 0.0]), rad.append(wall_r), mass.append(m), inertia.append(0.5 * m * wall_r ** 2)
         grain.append(-1), size.append(2 * wall_r)
     n = len(pos)
-    species = np.full(n, E.SPECIES_GRAIN_DISK, dtype=np.int64)
-    species[nfree:] = E.SPECIES_WALL_DRIVEN
+    species = np.full(n, K.SPECIES_GRAIN_DISK, dtype=np.int64)
+    species[nfree:] = K.SPECIES_WALL_DRIVEN
     pos = np.array(pos, dtype=float)
     driven = np.arange(nfree, n, dtype=np.int64)
     return Scenario(mass=np.array(mass), inertia=np.array(inertia), grain=np.array(grain, dtype=np.int64),
@@ -88,7 +88,7 @@ def custom_sim(monkeypatch, sc, shape="disks", threads=1, parallel=None, gravity
     cfg = DISKS if shape == "disks" else COMPOUND
     sim = S.Simulation.from_config(cfg, overrides={**STILL, **over}, threads=threads, parallel=parallel)
     if not gravity:
-        sim.prm[E.P_GY] = 0.0
+        sim.prm[K.P_GY] = 0.0
         sim.set_state()  # restart the Gear stack from the forces without gravity
     return sim
 
@@ -254,7 +254,7 @@ def test_disk_forces_balance_momentum_and_match_the_kernels(monkeypatch):
     f, t = sim.forces()
     ref_f = np.zeros((n, 2))
     ref_t = np.zeros(n)
-    m = np.where(sc.species == E.SPECIES_WALL_DRIVEN, np.inf, sc.mass)
+    m = np.where(sc.species == K.SPECIES_WALL_DRIVEN, np.inf, sc.mass)
     ncontacts = 0
     for i in range(n):
         for j in range(i + 1, n):
@@ -308,7 +308,7 @@ def test_compound_forces_balance_and_match_the_kernels(monkeypatch):
     spin = np.zeros(n)
     for g in range(len(grains)):
         spin[5 * g:5 * g + 5] = compound_spin(x, y, vx, vy, m, 5 * g, 5)[4]
-    minf = np.where(sc.species == E.SPECIES_WALL_DRIVEN, np.inf, m)
+    minf = np.where(sc.species == K.SPECIES_WALL_DRIVEN, np.inf, m)
     ref = np.zeros((n, 2))
     tau = np.zeros(n)
     ncontacts = 0
@@ -524,8 +524,8 @@ def test_scenarios_place_without_overlap_and_follow_the_fill_rule():
         touch = sc.radius[:, None] + sc.radius[None, :]
         other = sc.grain[:, None] != sc.grain[None, :]
         assert np.all(d[other] >= touch[other] - 1e-12)
-        assert np.all(sc.species[:per * n] == E.SPECIES_GRAIN_DISK)
-        assert np.all(sc.species[per * n:] == E.SPECIES_WALL_DRIVEN)
+        assert np.all(sc.species[:per * n] == K.SPECIES_GRAIN_DISK)
+        assert np.all(sc.species[per * n:] == K.SPECIES_WALL_DRIVEN)
         assert np.all(sc.vertices == 0) and np.all(sc.size[:per * n] > 0)
         if shape == "compound":
             assert sc.link_ij.shape == (8 * n, 2) and np.all(sc.inertia[:5 * n] == 0)
@@ -585,7 +585,7 @@ def test_compound_spring_bound_separates_decaying_from_growing_runs():
     for f in (0.95, 1.1):
         sim = S.Simulation.from_config(COMPOUND, overrides={**o, "time.dt": f * dtm}, threads=1,
                                        check_stability=False)
-        sim.prm[E.P_GY] = 0.0
+        sim.prm[K.P_GY] = 0.0
         pos = sim.state.position.copy()
         pos[:5] += np.random.default_rng(0).uniform(-1e-4, 1e-4, (5, 2))
         sim.set_state(position=pos)
@@ -621,7 +621,7 @@ def test_viscous_shear_bound_separates_decaying_from_growing_runs(monkeypatch):
         o = {**STILL, "time.dt": f * dtm, "disks.Y": Yd, "disks.gamma_n": 100.0, "disks.gamma_s": gs}
         sim = S.Simulation.from_config(DISKS, overrides=o, threads=1, check_stability=False)
         assert sim.cfg["time.gear_c0"] == 3.0 / 16.0
-        sim.prm[E.P_GY] = 0.0
+        sim.prm[K.P_GY] = 0.0
         sim.set_state(angular_velocity=np.array([1e-5, 0.0, 0.0]))
         f0, t0 = sim.forces()
         assert np.abs(f0[0]).max() < 1e-9 and t0[0] < 0           # balanced; the shear brakes the spin

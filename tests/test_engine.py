@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import FREE, TINY, free_sim, grain_layout, kinetic_energy, links_energy, rot
-from drumsim import engine as E
-from drumsim.forces.beams import link_force
-from drumsim.forces.contacts import contact_force
+from drumsim.models.squares import engine as E
+from drumsim.models.common import constants as K
+from drumsim.models.squares.beams import link_force
+from drumsim.models.squares.contact import contact_force
 from drumsim.errors import BlowUp
 from drumsim.simulation import Simulation
 
@@ -212,7 +213,7 @@ def test_stability_guard_matches_actual_runs():
              "time.dt": f * dtm}
         sim = Simulation.from_config(TINY, overrides=o, threads=1, check_stability=False)
         assert sim.stability["stable"] is (f < 1)
-        sim.prm[E.P_GY] = 0.0
+        sim.prm[K.P_GY] = 0.0
         rng = np.random.default_rng(0)
         pos, ang = sim.state.position, sim.state.angle
         p4, a4 = grain_layout(0.1, (0.0, 0.0), 0.2)
@@ -382,17 +383,18 @@ def test_settling_drag_is_minus_m_c_v_and_only_while_settling():
     """The placed rows settle under gravity plus a drag −m·c·v (c = SETTLE_DRAG); afterwards only
     gravity acts. Hand values: m = 2 g, v = (3, −4) cm/s, c = 200 1/s, g = 981 cm/s²."""
     import numpy as np
-    from drumsim import engine as E
+    from drumsim.models.squares import engine as E
+    from drumsim.models.common import constants as K
     from drumsim.simulation import SETTLE_DRAG, Simulation
 
     dt = 2e-5
     gear = np.zeros((6, 1, 3))
     gear[1, 0, 0] = 3.0 * dt
     gear[1, 0, 1] = -4.0 * dt
-    prm = E.empty_prm()
-    prm[E.P_DT] = dt
-    prm[E.P_GY] = -981.0
-    prm[E.P_DRAG] = 200.0
+    prm = K.empty_prm()
+    prm[K.P_DT] = dt
+    prm[K.P_GY] = -981.0
+    prm[K.P_DRAG] = 200.0
     force = np.zeros((1, 3))
     E.frames(gear, np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, 6)), np.array([2.0]), prm, force,
              np.zeros((2, 1)))
@@ -402,17 +404,17 @@ def test_settling_drag_is_minus_m_c_v_and_only_while_settling():
     first = sim.schedule[0]
     assert first.omega == 0.0 and first.stage == -1
     sim.advance(1)
-    assert sim.prm[E.P_DRAG] == SETTLE_DRAG
+    assert sim.prm[K.P_DRAG] == SETTLE_DRAG
     sim.run(first.end - sim.step + 1)
-    assert sim.prm[E.P_DRAG] == 0.0
+    assert sim.prm[K.P_DRAG] == 0.0
 
 
 def test_blocks_do_not_depend_on_scratch_slots(settled):
     """The per-pair and per-link rows of the block kernels are the same, bit for bit, whatever the
     number of scratch slots (threads) the blocks are spread over; the tiny pile's pair list spans
     two blocks. And the serial scatter adds up to the gathered rows."""
-    from drumsim.forces.beams import LINK_OUT_ROWS, LINK_X_ROWS
-    from drumsim.forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
+    from drumsim.models.squares.beams import LINK_OUT_ROWS, LINK_X_ROWS
+    from drumsim.models.squares.contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
 
     sim = settled[0]
     b = sim.nb
@@ -429,7 +431,7 @@ def test_blocks_do_not_depend_on_scratch_slots(settled):
         lX, lR = np.zeros((slots, LINK_X_ROWS * SOA_STRIDE)), np.zeros((slots, LINK_OUT_ROWS * SOA_STRIDE))
         pair_out = np.full((npairs, OUT_ROWS), np.nan)
         link_out = np.full((nl, LINK_OUT_ROWS), np.nan)
-        E.pairs_rows_parallel(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[E.P_Y], cand, pX, pR,
+        E.pairs_rows_parallel(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[K.P_Y], cand, pX, pR,
                               pair_out)
         E.links_rows_parallel(sim.link_ij, sim.link_blk, sim.gear, box, inv_dt, lX, lR, link_out)
         rows[slots] = (pair_out, link_out)
@@ -438,7 +440,7 @@ def test_blocks_do_not_depend_on_scratch_slots(settled):
     assert np.all(np.isfinite(pair_out)) and (pair_out[:, 4] > 0).sum() > 20
     # serial scatter = the rows summed per body
     f_serial = force0.copy()
-    E.pairs_scatter(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[E.P_Y], sim.nb.cand, sim.nb.pX,
+    E.pairs_scatter(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[K.P_Y], sim.nb.cand, sim.nb.pX,
                     sim.nb.pR, f_serial)
     E.links_scatter(sim.link_ij, sim.link_blk, sim.gear, box, inv_dt, sim.lX, sim.lR, f_serial)
     f_rows = force0.copy()

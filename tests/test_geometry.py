@@ -315,7 +315,7 @@ def test_grain_triangles_tile_the_square():
     from shapely.geometry import Polygon, box
     from shapely.ops import unary_union
 
-    from drumsim.scenario import square_triangles
+    from drumsim.models.squares.build import square_triangles
 
     P = 0.137
     verts, cents = square_triangles(P)

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from conftest import free_sim, grain_layout, kinetic_energy, links_energy
-from drumsim import engine as E
+from drumsim.models.common.drive import drive_body
 from drumsim.integrate import C0_POSITION, C0_VELOCITY, corrector_coefficients, gear_oscillator
 
 
@@ -104,7 +104,7 @@ def test_drive_body_is_the_clockwise_circle():
         phase = rng.uniform(0, 20)
         omega = rng.uniform(0.1, 2.0)
         g = np.zeros((6, 1, 3))
-        E._drive_body(g, 0, ref, phase, omega, dt)
+        drive_body(g, 0, ref, phase, omega, dt)
         z = (ref[0] + 1j * ref[1]) * np.exp(-1j * phase)
         for k in range(6):
             zk = (-1j * omega) ** k * z * dt ** k / factorial(k)

@@ -22,8 +22,8 @@ def small_sim(shape, **over):
 
 # ------------------------------------------------------------------------------------------ registry
 def test_the_registry_names_the_models_and_the_config_offers_them():
-    assert set(SHAPES) == {"squares", "disks", "compound"}
-    assert KEYS["grains.shape"].choices == SHAPES
+    assert {"squares", "disks", "compound"} <= set(SHAPES)   # the paper's model and its comparisons
+    assert KEYS["grains.shape"].allowed() == SHAPES
     for shape in SHAPES:
         assert models.get(shape).name == shape
     with pytest.raises(InputError, match="grains.shape.*'hexagons'"):
@@ -38,8 +38,9 @@ def test_simulation_runs_the_models_stepper(shape):
     model = models.get(shape)
     assert sim.model is model and type(sim.stepper) is model.stepper
     assert sim.gear is sim.stepper.gear and sim.prm is sim.stepper.prm   # the white-box handle
-    per = {"squares": 4, "disks": 1, "compound": 5}[shape]
+    per = model.bodies_per_grain   # the model's declared capability, held against what it built
     assert int(np.sum(sim.bodies.grain >= 0)) == per * sim.scenario.n_grains
+    assert {"squares": 4, "disks": 1, "compound": 5}.get(shape, per) == per
 
 
 # ------------------------------------------------------------------------------------------ Stepper

@@ -13,7 +13,8 @@ import pytest
 
 from conftest import DRUMSIM, TINY, TINY_SCHEDULE, run_cli, set_args
 from drumsim.io.atomic import atomic_h5_file, atomic_write_bytes, atomic_write_text
-from drumsim.io.contacts import contacts_of_state, frame_contacts
+from drumsim.io.contacts import frame_contacts
+from drumsim.models.squares.contact_output import contacts_of_state
 from drumsim.io.reader import open_run
 from drumsim.io.tables import split_constant_columns
 from drumsim.observables import OBSERVABLES, OUT_SIZE, values_from_out

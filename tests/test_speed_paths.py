@@ -4,8 +4,10 @@ pre-change copy (tests/reference_kernels.py) on random and on settled states."""
 import numpy as np
 import pytest
 
-from drumsim import engine as E
-from drumsim.forces.contacts import SOA_CHUNK, SOA_STRIDE, X_ROWS
+from drumsim.models.squares import engine as E
+from drumsim.models.common import constants as K
+from drumsim.neighbors import build_body_index
+from drumsim.models.squares.contact import SOA_CHUNK, SOA_STRIDE, X_ROWS
 from drumsim.simulation import Simulation
 
 from conftest import TINY
@@ -95,10 +97,10 @@ def test_serial_scatter_equals_old_scatter(settled_sim):
     npairs = int(st.nb.nl_int[0])
     inv_dt = 1.0 / st.dt
     got, ref = f0.copy(), f0.copy()
-    E.pairs_scatter(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[E.P_Y], st.nb.cand, st.nb.pX,
+    E.pairs_scatter(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[K.P_Y], st.nb.cand, st.nb.pX,
                     st.nb.pR, got)
     E.links_scatter(st.link_ij, st.link_blk, st.gear, box, inv_dt, st.lX, st.lR, got)
-    pairs_scatter_old(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[E.P_Y], st.nb.cand, st.nb.pX,
+    pairs_scatter_old(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[K.P_Y], st.nb.cand, st.nb.pX,
                       st.nb.pR, ref)
     links_scatter_old(st.link_ij, st.link_blk, st.gear, box, inv_dt, st.lX, st.lR, ref)
     assert not np.array_equal(got, f0)        # contacts and beams did add something
@@ -114,13 +116,13 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
 
     st = settled_sim.stepper
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    st.prm[E.P_OMEGA] = 1.0
-    st.prm[E.P_DRAG] = 0.0
+    st.prm[K.P_OMEGA] = 1.0
+    st.prm[K.P_DRAG] = 0.0
     saved = _copy_state(st)
     b = st.nb
     # the serial run never needed the CSR body index that the old parallel step gathers through
     body_start, body_entries = b.body_start.copy(), b.body_entries.copy()
-    E.build_body_index(b.pairs, int(b.nl_int[0]), st.n, body_start, body_entries)
+    build_body_index(b.pairs, int(b.nl_int[0]), st.n, body_start, body_entries)
     arrays = {}
     for which in ("new", "old"):
         gear = saved["gear"].copy()
@@ -144,7 +146,7 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
                 b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
                 b.pR, st.lX, st.lR, np.zeros_like(b.pair_out), np.zeros_like(st.link_out), force, st.prm, clock,
                 st.coef)
-        assert status == E.STATUS_OK
+        assert status == K.STATUS_OK
         arrays[which] = (gear, force, clock)
     (g1, f1, c1), (g2, f2, c2) = arrays["new"], arrays["old"]
     assert c1[0] == c2[0]
@@ -214,8 +216,8 @@ def _one_path_steps(st, parallel, nsteps, threads):
     b = st.nb
     gear, clock, force = st.gear.copy(), st.clock.copy(), np.zeros_like(st.force_buf)
     prm = st.prm.copy()
-    prm[E.P_OMEGA] = 1.0
-    prm[E.P_DRAG] = 0.0
+    prm[K.P_OMEGA] = 1.0
+    prm[K.P_DRAG] = 0.0
     lane_force = np.zeros_like(st.lane_force)
     args = (nsteps, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.species,
             st.driven, st.drive_ref, st.link_ij, st.link_blk, st.link_start, st.link_entries, b.pairs.copy(),
@@ -226,7 +228,7 @@ def _one_path_steps(st, parallel, nsteps, threads):
         status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef)
     else:
         status = E.advance_serial(*args, b.pair_out.copy(), st.link_out.copy(), force, prm, clock, st.coef)
-    assert status == E.STATUS_OK
+    assert status == K.STATUS_OK
     return gear, force, lane_force
 
 

@@ -15,12 +15,12 @@ from typing import Callable, NamedTuple
 import numba
 import numpy as np
 
-from .. import engine as E
 from ..errors import InputError
-from ..forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
 from ..integrate import corrector_coefficients
 from ..neighbors import build_body_index, build_pairs
 from . import MAX_GRAINS
+from .common import constants as K
+from .common.drive import drive_body
 
 PAIRS_PER_BODY = 48
 MAX_CELLS = 10 ** 8   # cells of the neighbour grid (0.8 GB of int64 at most)
@@ -28,7 +28,9 @@ MAX_CELLS = 10 ** 8   # cells of the neighbour grid (0.8 GB of int64 at most)
 
 @dataclass(frozen=True)
 class Model:
-    """One grain model, as the registry (drumsim/models/__init__.py) hands it out.
+    """One grain model, as the registry (drumsim/models/__init__.py) hands it out: how to build and
+    advance it, and what it declares it has (the capabilities every layer above reads, so that no
+    module outside models/ tests a model's name).
 
     build(cfg, rng) -> Scenario; stepper: the Stepper subclass, ``stepper(cfg, sc, threads, parallel)``;
     stability_parts(cfg, sc) -> {part: (ω 1/s, largest stable δt s)}; wall_elements(cfg) -> int, the
@@ -36,6 +38,12 @@ class Model:
     that let grains through) and raises InputError naming ``drum.wall_elements``;
     self_weight_strain(cfg, sc) -> dict or None (the bed's estimated link compression, where the
     model has links that carry it); density_parts: stability parts that a heavier grain relieves.
+
+    Capabilities: ``bodies_per_grain`` (bodies of one grain: 4 triangles, 1 disk, 5 disks);
+    ``wall`` (what the ring is made of, in words); ``contacts``: the per-contact output
+    ``contacts(sim) -> {"bodies", "force", "point"}`` computed with the model's own force kernel
+    (drumsim/io/contacts.py writes it), None where the model has none (``output.contacts`` is
+    then refused); ``description``: one line for people.
     """
 
     name: str
@@ -46,6 +54,10 @@ class Model:
     wall_geometry: Callable
     self_weight_strain: Callable = lambda cfg, sc: None
     density_parts: frozenset = frozenset()
+    bodies_per_grain: int = 1
+    wall: str = ""
+    contacts: Callable | None = None
+    description: str = ""
 
 
 @dataclass
@@ -55,7 +67,7 @@ class Scenario:
     mass: np.ndarray          # [N] g
     inertia: np.ndarray       # [N] g·cm²
     grain: np.ndarray         # [N] int64, −1 for wall bodies
-    species: np.ndarray       # [N] int64 (engine.SPECIES_*)
+    species: np.ndarray       # [N] int64 (common.constants.SPECIES_*)
     vertices: np.ndarray      # [N, 3, 2] cm, body frame about the centroid
     radius: np.ndarray        # [N] cm: disk radius, or bounding radius of a triangle
     size: np.ndarray          # [N] cm: size of the grain (or wall element) the body belongs to
@@ -132,7 +144,7 @@ def shelf_positions(sizes, r_clear, rng, gap, tilt, key="grains.fill"):
 class NeighbourBuffers:
     """Pair list, CSR index and scratch for one force evaluator."""
 
-    def __init__(self, n, cap, slots):
+    def __init__(self, n, cap):
         self.pairs = np.zeros((cap, 2), dtype=np.int64)
         self.body_start = np.zeros(n + 1, dtype=np.int64)
         self.body_entries = np.zeros(2 * cap, dtype=np.int64)
@@ -140,18 +152,14 @@ class NeighbourBuffers:
         self.nl_int = np.zeros(4, dtype=np.int64)
         self.cell_next = np.zeros(n, dtype=np.int64)
         self.cell_tmp = np.zeros(n, dtype=np.int64)
-        self.pair_out = np.zeros((cap, 7))
-        # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*)
-        self.cand = np.zeros((slots, SOA_CHUNK), dtype=np.int64)
-        self.pX = np.zeros((slots, X_ROWS * SOA_STRIDE))
-        self.pR = np.zeros((slots, OUT_ROWS * SOA_STRIDE))
+        self.pair_out = np.zeros((cap, K.PAIR_OUT_COLS))
 
 
 class Evaluation(NamedTuple):
     """The forces at one state, in the evaluator's own buffers (valid until the next evaluation)."""
 
     force: np.ndarray      # [N, 3] force (dyn) and torque (dyn·cm) per body, gravity included
-    pair_out: np.ndarray   # [K, 7] per listed pair (engine.py, engine_disks.py)
+    pair_out: np.ndarray   # [K, 7] per listed pair (common/constants.py, PAIR_OUT_COLS)
     n_pairs: int           # listed pairs
     link_out: np.ndarray   # [L, 5] per link: force on A, torques, elastic energy (erg)
 
@@ -163,8 +171,11 @@ class Stepper:
 
     Two evaluators, each with its own pair list and force buffers: the run's (``nb``, ``force_buf``,
     ``link_out``) and the API's (``nb_api`` and ``api``), so that ``evaluate`` never perturbs the run.
-    The attributes are the kernels' arrays (engine.py lists them); tests read them white-box.
+    ``min_slots``: scratch slots the model's parallel step needs whatever the thread count.
+    The attributes are the kernels' arrays (the model's engine.py lists them); tests read them white-box.
     """
+
+    min_slots = 1
 
     def __init__(self, cfg, sc, threads: int = 1, parallel: bool = False):
         n = sc.n_bodies
@@ -173,7 +184,7 @@ class Stepper:
         self.threads = int(threads)
         self.parallel = bool(parallel)
         self.mass = np.ascontiguousarray(sc.mass)
-        free = sc.species != E.SPECIES_WALL_DRIVEN
+        free = sc.species != K.SPECIES_WALL_DRIVEN
         self.inv_mass = np.where(free, 1.0 / sc.mass, 0.0)
         # inertia 0: no spin of its own (the disks of a compound grain turn with the grain)
         self.inv_inertia = np.divide(1.0, sc.inertia, out=np.zeros(n), where=free & (sc.inertia > 0))
@@ -197,34 +208,33 @@ class Stepper:
             raise InputError(f"config key 'drum.diameter' = {cfg['drum.diameter']:g} cm: the cell list would "
                              f"have {ncell * ncell:.3g} cells of {cell:.3g} cm; at most {MAX_CELLS:.0e} "
                              f"(a drum of at most ~{math.sqrt(MAX_CELLS) * cell:.0f} cm for these grains)")
-        self.prm = E.empty_prm()
-        self.prm[E.P_DT] = self.dt
-        self.prm[E.P_Y] = cfg["contact.Y"]
-        self.prm[E.P_GX] = 0.0
-        self.prm[E.P_GY] = -cfg["drum.gravity"]
-        self.prm[E.P_SKIN] = skin
-        self.prm[E.P_LO] = lo
-        self.prm[E.P_CELL] = cell
-        self.prm[E.P_C0] = cfg["time.gear_c0"]
-        self.prm[E.P_DISK_Y] = cfg["disks.Y"]
-        self.prm[E.P_DISK_GN] = cfg["disks.gamma_n"]
-        self.prm[E.P_DISK_GS] = cfg["disks.gamma_s"]
-        self.prm[E.P_DISK_MU] = cfg["disks.mu"]
+        self.prm = K.empty_prm()
+        self.prm[K.P_DT] = self.dt
+        self.prm[K.P_Y] = cfg["contact.Y"]
+        self.prm[K.P_GX] = 0.0
+        self.prm[K.P_GY] = -cfg["drum.gravity"]
+        self.prm[K.P_SKIN] = skin
+        self.prm[K.P_LO] = lo
+        self.prm[K.P_CELL] = cell
+        self.prm[K.P_C0] = cfg["time.gear_c0"]
+        self.prm[K.P_DISK_Y] = cfg["disks.Y"]
+        self.prm[K.P_DISK_GN] = cfg["disks.gamma_n"]
+        self.prm[K.P_DISK_GS] = cfg["disks.gamma_s"]
+        self.prm[K.P_DISK_MU] = cfg["disks.mu"]
         self.coef = corrector_coefficients(cfg["time.gear_c0"])
         cap = PAIRS_PER_BODY * n
-        # scratch slots: one per possible thread, and at least one per force lane of the squares'
-        # parallel step (engine.LANES)
-        self.slots = max(numba.config.NUMBA_NUM_THREADS, E.LANES)
-        self.nb = NeighbourBuffers(n, cap, self.slots)
-        self.nb_api = NeighbourBuffers(n, cap, self.slots)
+        # scratch slots: one per possible thread, and at least the model's min_slots
+        self.slots = max(numba.config.NUMBA_NUM_THREADS, self.min_slots)
+        self.nb = NeighbourBuffers(n, cap)
+        self.nb_api = NeighbourBuffers(n, cap)
         for b in (self.nb, self.nb_api):
             b.nl_int[1] = ncell
         self.cell_start = np.zeros(ncell * ncell + 1, dtype=np.int64)
-        self.link_out = np.zeros((len(self.link_ij), 5))
+        self.link_out = np.zeros((len(self.link_ij), K.LINK_OUT_COLS))
         self.force_buf = np.zeros((n, 3))
         # the API's and the observables' own force buffers: evaluating them never touches the run's
         self.api_force = np.zeros((n, 3))
-        self.api_link_out = np.zeros((len(self.link_ij), 5))
+        self.api_link_out = np.zeros((len(self.link_ij), K.LINK_OUT_COLS))
         self.clock = np.zeros(2)
         self.gear = np.zeros((6, n, 3))
         self.gear[0] = sc.position
@@ -232,7 +242,7 @@ class Stepper:
     # ---------------------------------------------------------------- what a model supplies
     def _advance_kernel(self, nsteps: int) -> int:
         """Run nsteps steps with the model's serial or parallel driver on the run's buffers;
-        returns the driver's status (engine.STATUS_*)."""
+        returns the driver's status (common.constants.STATUS_*)."""
         raise NotImplementedError
 
     def _evaluate_kernel(self, force_build: bool) -> int:
@@ -244,11 +254,11 @@ class Stepper:
     def advance(self, nsteps: int, omega: float, drag: float) -> None:
         """nsteps steps at ring speed ``omega`` (1/s, clockwise) with settling drag ``drag``
         (× m·v/δt, 0 when off). Raises FloatingPointError when the pair list overflows."""
-        self.prm[E.P_OMEGA] = omega
-        self.prm[E.P_DRAG] = drag
+        self.prm[K.P_OMEGA] = omega
+        self.prm[K.P_DRAG] = drag
         if self.parallel:
             numba.set_num_threads(self.threads)
-        if self._advance_kernel(nsteps) != E.STATUS_OK:
+        if self._advance_kernel(nsteps) != K.STATUS_OK:
             b = self.nb
             raise FloatingPointError(f"pair list overflow ({b.nl_int[3]} pairs for capacity "
                                      f"{len(b.pairs)}): overlaps have blown up")
@@ -267,7 +277,7 @@ class Stepper:
             st = self._evaluate_kernel(force_build)
         finally:
             numba.set_num_threads(caller_threads)
-        if st != E.STATUS_OK:
+        if st != K.STATUS_OK:
             raise FloatingPointError("pair list overflow: overlaps have blown up")
         return Evaluation(self.api_force, b.pair_out, int(b.nl_int[0]), self.api_link_out)
 
@@ -337,8 +347,8 @@ class Stepper:
         b.nl_ref[:] = arrays["nl_ref"]
         b.nl_int[:] = arrays["nl_int"]
         if np.all(np.isfinite(b.nl_ref)):
-            count = build_pairs(b.nl_ref, self.rb, self.grain, self.prm[E.P_SKIN], self.prm[E.P_LO],
-                                self.prm[E.P_CELL], b.nl_int[1], self.cell_start, b.cell_next,
+            count = build_pairs(b.nl_ref, self.rb, self.grain, self.prm[K.P_SKIN], self.prm[K.P_LO],
+                                self.prm[K.P_CELL], b.nl_int[1], self.cell_start, b.cell_next,
                                 b.cell_tmp, b.pairs)
             if count != b.nl_int[0]:
                 raise InputError("checkpoint pair list does not rebuild identically")
@@ -347,9 +357,9 @@ class Stepper:
 
 def drive_ring(gear, driven, drive_ref, phase, omega, dt) -> None:
     """Put the driven wall bodies on the ring at phase ``phase`` (rad, clockwise) turning at
-    ``omega`` (1/s): the ring drive of every model (engine._drive_body, also called per step)."""
+    ``omega`` (1/s): the ring drive of every model (common.drive.drive_body, also called per step)."""
     for d in range(len(driven)):
-        E._drive_body(gear, driven[d], drive_ref[d], phase, omega, dt)
+        drive_body(gear, driven[d], drive_ref[d], phase, omega, dt)
 
 
 def _link_index(link_ij, n):

@@ -4,7 +4,7 @@
 [size_min, size_max]; m = ρπP²/4, J = m r²/2, free spin.
 
 ``grains.shape = "compound"``: grain g is five disks, bodies 5g..5g+4 (centre, then the corners
-counter-clockwise from (+, +)) laid out by ``forces.disks.compound_layout`` in a square of side P,
+counter-clockwise from (+, +)) laid out by ``forces.compound_layout`` in a square of side P,
 joined by 8 damped springs (4 spokes, 4 sides; link kind ``LINK_SPRING``). Every disk carries M/5.
 The disks' spin is locked to the grain (docs/MODELS.md §2, "Spin of the disks"): their inertia is
 stored as 0, meaning "no spin of their own"; the grain turns through the positions of its disks,
@@ -24,9 +24,9 @@ import math
 
 import numpy as np
 
-from ...engine import LINK_SPRING, SPECIES_GRAIN_DISK, SPECIES_WALL_DRIVEN
+from ..common.constants import LINK_SPRING, SPECIES_GRAIN_DISK, SPECIES_WALL_DRIVEN
 from ...errors import InputError
-from ...forces.disks import compound_layout
+from .forces import compound_layout
 from ..base import Scenario, n_grains_for_fill, shelf_positions
 
 COMPOUND_BODIES = 5           # disks per compound grain

@@ -4,7 +4,7 @@ Each part is a linear mode whose Gear map is checked exactly (``numerics.gear_dt
 STABILITY_MARGIN); pure damping modes have no frequency and report ω = 0:
 
 * Hertz contact of the two lightest grain disks (and of one on a wall disk) at the largest overlap
-  of an impact at ``impact_speed``: ω_c = ``forces.disks.hertz_omega``, damped at rate γ_N;
+  of an impact at ``impact_speed``: ω_c = ``forces.hertz_omega``, damped at rate γ_N;
 * normal damping of a disk held by N_CONTACTS_MAX contacts: Γ_N = (N/2)·γ_N;
 * shear damping: a free disk's spin mode Γ_S = 2N·γ_S (m a²/J = 2); a compound grain's locked spin
   Γ_S = N·γ_S·(1 + m a²/I) with a its corner disk's outer reach;
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ...forces.disks import compound_layout, compound_stiffness_eigenvalues, hertz_omega
+from .forces import compound_layout, compound_stiffness_eigenvalues, hertz_omega
 from ...numerics import gear_dt_max_1dof
 
 N_CONTACTS_MAX = 6            # contacts per disk assumed by the damping-rate checks (MODELS §5)

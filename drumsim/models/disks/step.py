@@ -1,22 +1,22 @@
-"""The disk models' ``Stepper`` (disks and compound grains): engine_disks.py's drivers.
+"""The disk models' ``Stepper`` (disks and compound grains): the drivers of models/disks/engine.py.
 
 Besides the shared state (models/base.py) the drivers need the compound grains' body ranges
 ``cg_start [Gc+1]`` (grain g owns bodies 5g..5g+4) and their scratch ``cg_state [Gc, 4]``; Gc = 0 for
-the disks model, whose disks spin freely. engine_disks.py documents every array. CGS units.
+the disks model, whose disks spin freely. models/disks/engine.py documents every array. CGS units.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ... import engine_disks as ED
 from ..base import Stepper
+from . import engine as ED
 from .build import COMPOUND_BODIES
 
 
 class DiskStepper(Stepper):
-    """Advances and evaluates a disk model with ``engine_disks.advance_disks_serial`` /
-    ``advance_disks_parallel`` and ``engine_disks.evaluate_forces_disks``. ``bodies_per_grain``:
+    """Advances and evaluates a disk model with ``engine.advance_disks_serial`` /
+    ``advance_disks_parallel`` and ``engine.evaluate_forces_disks``. ``bodies_per_grain``:
     1 for disks (free spin), COMPOUND_BODIES for compound grains (spin locked to the grain)."""
 
     bodies_per_grain = 1

@@ -16,11 +16,15 @@ import math
 
 import numpy as np
 
-from ...engine import (LINK_BEAM_CONSISTENT, LINK_BEAM_PAPER, SPECIES_GRAIN_TRIANGLE,
+from ..common.constants import (LINK_BEAM_CONSISTENT, LINK_BEAM_PAPER, SPECIES_GRAIN_TRIANGLE,
                        SPECIES_WALL_DRIVEN, SPECIES_WALL_FREE)
 from ...errors import InputError
 from ...geometry import triangle_inertia
 from ..base import Scenario, n_grains_for_fill, shelf_positions
+
+
+# bodies of one grain: the paper's square is 4 triangles about its centre
+TRIANGLES_PER_GRAIN = 4
 
 
 def _ccw(v: np.ndarray) -> np.ndarray:
@@ -145,13 +149,13 @@ def build(cfg, rng: np.random.Generator) -> Scenario:
     if n < 1:
         raise InputError(f"config key 'grains.fill' = {cfg['grains.fill']}: gives no grain")
     sizes = rng.uniform(cfg["grains.size_min"], cfg["grains.size_max"], n)
-    wall = _wall_triangles(cfg, 4 * n, rho_w)
+    wall = _wall_triangles(cfg, TRIANGLES_PER_GRAIN * n, rho_w)
     gap = 0.05 * cfg["grains.size_min"]
     key = "grains.n_grains" if cfg["grains.n_grains"] else "grains.fill"
     centres, tilts = shelf_positions(sizes, wall["r_clear"] - gap, rng, gap, cfg["grains.tilt"], key)
     kind, E, I, gam = beam_parameters(cfg)
 
-    nb = 4 * n + len(wall["mass"])
+    nb = TRIANGLES_PER_GRAIN * n + len(wall["mass"])
     verts = np.zeros((nb, 3, 2))
     pos = np.zeros((nb, 3))
     mass = np.zeros(nb)
@@ -165,7 +169,7 @@ def build(cfg, rng: np.random.Generator) -> Scenario:
         c, s = math.cos(tilts[g]), math.sin(tilts[g])
         rot = np.array([[c, -s], [s, c]])
         for k in range(4):
-            b = 4 * g + k
+            b = TRIANGLES_PER_GRAIN * g + k
             verts[b] = tv[k]
             pos[b, :2] = centres[g] + rot @ tc[k]
             pos[b, 2] = tilts[g]
@@ -178,9 +182,9 @@ def build(cfg, rng: np.random.Generator) -> Scenario:
             d = tc[kn] - tc[k]
             L0 = float(np.linalg.norm(d))
             u = d / L0
-            links.append([4 * g + k, 4 * g + kn])
+            links.append([TRIANGLES_PER_GRAIN * g + k, TRIANGLES_PER_GRAIN * g + kn])
             pars.append([kind, u[0], u[1], u[0], u[1], L0, E, I, gam])
-    w0 = 4 * n
+    w0 = TRIANGLES_PER_GRAIN * n
     verts[w0:] = wall["verts"]
     pos[w0:] = wall["pos"]
     mass[w0:] = wall["mass"]

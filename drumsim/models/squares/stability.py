@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from ...engine import SPECIES_WALL_FREE
-from ...forces.beams import link_force
+from ..common.constants import SPECIES_WALL_FREE
+from .beams import link_force
 from ...geometry import segment_depth, triangle_inertia
 from ...numerics import largest_stable_dt, omega_max
 from .build import beam_parameters, bed_radius, square_triangles

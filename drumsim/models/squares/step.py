@@ -1,4 +1,4 @@
-"""The squares model's ``Stepper``: engine.py's drivers (triangle contacts and beams on SIMD blocks).
+"""The squares model's ``Stepper``: the drivers of models/squares/engine.py (triangle contacts and beams on SIMD blocks).
 
 Besides the shared state (models/base.py) the squares' kernels need world vertices and frames
 (``wv``, ``box``, ``trig``; the API evaluator has its own ``wv``/``box``), the links' parameters as
@@ -10,19 +10,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from ... import engine as E
-from ...forces.beams import LINK_OUT_ROWS, LINK_X_ROWS, link_param_blocks
-from ...forces.contacts import SOA_STRIDE
 from ..base import Stepper
+from . import engine as E
+from .beams import LINK_OUT_ROWS, LINK_X_ROWS, link_param_blocks
+from .contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS
 
 
 class SquaresStepper(Stepper):
     """Advances and evaluates the squares model with ``engine.advance_serial`` /
     ``advance_parallel`` and ``engine.evaluate_forces``."""
 
+    min_slots = E.LANES   # one scratch slot per force lane of the parallel step
+
     def __init__(self, cfg, sc, threads: int = 1, parallel: bool = False):
         super().__init__(cfg, sc, threads, parallel)
         n = self.n
+        for b in (self.nb, self.nb_api):
+            # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*)
+            b.cand = np.zeros((self.slots, SOA_CHUNK), dtype=np.int64)
+            b.pX = np.zeros((self.slots, X_ROWS * SOA_STRIDE))
+            b.pR = np.zeros((self.slots, OUT_ROWS * SOA_STRIDE))
         self.link_blk = link_param_blocks(self.link_par)
         self.lX = np.zeros((self.slots, LINK_X_ROWS * SOA_STRIDE))
         self.lR = np.zeros((self.slots, LINK_OUT_ROWS * SOA_STRIDE))

@@ -1,9 +1,9 @@
-"""Step drivers of the comparison models (disks, compound grains): neighbours → forces → Gear.
+"""The disk models' step drivers (disks, compound grains): neighbours → forces → Gear.
 
-Same structure and conventions as ``engine.py``. One call of ``advance_disks_*`` runs ``nsteps``
+Same structure and conventions as the squares' ``models/squares/engine.py``. One call of ``advance_disks_*`` runs ``nsteps``
 steps in Numba. Each step calls a handful of module-level ``@njit(cache=True)`` per-step kernels
 that loop over all bodies, pairs, springs or grains; inside those loops only scalar functions are
-called (``forces.disks.disk_contact``, ``spring_force_energy``), because passing arrays into a
+called (``forces.disk_contact``, ``spring_force_energy``), because passing arrays into a
 function per item makes Numba reference-count them. ``advance_disks_serial`` adds each pair's and
 spring's force straight into ``force`` in the canonical pair order; ``advance_disks_parallel``
 computes per-pair and per-spring rows over Numba's threads and gathers them per body through the
@@ -11,17 +11,17 @@ CSR indices in a fixed order (no parallel loop scatters; the sums do not depend 
 count). The two agree to round-off. The parallel kernels are distinct functions (docs/ARCHITECTURE.md, "Pitfalls").
 
 Contact law: paper Eqs. 2–6 with m_eff = 1/(1/m_a + 1/m_b), so a driven wall disk (inverse mass 0)
-gives m_eff = m of the grain disk (``forces.disks.disk_wall_force``). Wall disks move with the ring
-(``engine._drive_body``). Compound grains (grain g owns bodies ``cg_start[g]..cg_start[g+1]``) have
+gives m_eff = m of the grain disk (``forces.disk_wall_force``). Wall disks move with the ring
+(``models.common.drive``). Compound grains (grain g owns bodies ``cg_start[g]..cg_start[g+1]``) have
 damped springs (``link_ij``/``link_par``, kind LINK_SPRING) and locked spin (docs/MODELS.md §2):
 every disk of a grain turns with the grain's ω = L/I about its centre of mass (disks as point
-masses, as ``forces.disks.compound_spin``), which is the ω its contacts see; the contact torques on
+masses, as ``forces.compound_spin``), which is the ω its contacts see; the contact torques on
 its disks are summed and handed to the grain as a pure couple f_a = τ·m_a·ẑ×(r_a − R)/I (as
-``forces.disks.compound_torque_forces``), after which the disks' torque entries are 0. Their angle
+``forces.compound_torque_forces``), after which the disks' torque entries are 0. Their angle
 column is not integrated (inverse inertia 0); at the end of each call it is set to the grain's
 orientation in (−π, π] and its angular velocity, for output only.
 
-Arrays (N bodies, L springs, K pair capacity, Gc compound grains; see engine.py for the rest), CGS:
+Arrays (N bodies, L springs, K pair capacity, Gc compound grains; see models/squares/engine.py for the rest), CGS:
 
     gear [6, N, 3]; inv_mass, inv_inertia, mass, rb (disk radius, cm), size (grain size, cm), grain [N]
     driven [D], drive_ref [D, 3]
@@ -32,19 +32,19 @@ Arrays (N bodies, L springs, K pair capacity, Gc compound grains; see engine.py 
     link_out [L, 5]   per spring: force on A (x, y) dyn, 0, 0, elastic energy erg
     force [N, 3]      total force (dyn) and torque (dyn·cm) per body at the last evaluation
     cg_start [Gc+1]   first body of each compound grain; cg_state [Gc, 4] scratch (x_c, y_c, ω, 1/I)
-    prm [16], clock [2], coef [6]   as in engine.py
+    prm [NPRM] (models/common/constants.py), clock [2], coef [6]
 """
 
 import math
 
 from numba import njit, prange
 
-from .engine import (P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA,
-                     STATUS_OK)
-from .engine import drive_all as drive_walls
-from .engine import maybe_rebuild as rebuild
-from .forces.disks import disk_contact, spring_force_energy
-from .integrate import correct, correct_parallel, predict, predict_parallel
+from ...integrate import correct, correct_parallel, predict, predict_parallel
+from ..common.constants import P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA, STATUS_OK
+from ..common.drive import drive_all as drive_walls
+from ..common.gather import gather_parallel
+from ..common.rebuild import maybe_rebuild as rebuild
+from .forces import disk_contact, spring_force_energy
 
 SQRT_HALF = math.sqrt(0.5)
 
@@ -272,40 +272,6 @@ def springs_rows_parallel(link_ij, link_par, gear, inv_dt, link_out):
         link_out[l, 4] = e
 
 
-@njit(cache=True, parallel=True)
-def gather_parallel(gear, mass, prm, link_start, link_entries, link_out, body_start, body_entries,
-                    pair_out, force):
-    """force [N, 3] = external + springs + pairs of each body, summed in canonical order."""
-    drag = prm[P_DRAG] / prm[P_DT]
-    for i in prange(gear.shape[1]):
-        fx = mass[i] * (prm[P_GX] - drag * gear[1, i, 0])
-        fy = mass[i] * (prm[P_GY] - drag * gear[1, i, 1])
-        tq = 0.0
-        for e in range(link_start[i], link_start[i + 1]):
-            code = link_entries[e]
-            l = code >> 1
-            if code & 1:
-                fx -= link_out[l, 0]
-                fy -= link_out[l, 1]
-            else:
-                fx += link_out[l, 0]
-                fy += link_out[l, 1]
-        for e in range(body_start[i], body_start[i + 1]):
-            code = body_entries[e]
-            k = code >> 1
-            if code & 1:
-                fx += pair_out[k, 0]
-                fy += pair_out[k, 1]
-                tq += pair_out[k, 3]
-            else:
-                fx -= pair_out[k, 0]
-                fy -= pair_out[k, 1]
-                tq += pair_out[k, 2]
-        force[i, 0] = fx
-        force[i, 1] = fy
-        force[i, 2] = tq
-
-
 # ------------------------------------------------------------------------------------------------
 # drivers
 # ------------------------------------------------------------------------------------------------
@@ -362,8 +328,8 @@ def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, 
         grain_spins(cg_start, gear, mass, inv_dt, cg_state)
         pairs_rows_parallel(pairs, nl_int[0], gear, rb, size, inv_mass, grain, cg_state, prm, pair_out)
         springs_rows_parallel(link_ij, link_par, gear, inv_dt, link_out)
-        gather_parallel(gear, mass, prm, link_start, link_entries, link_out, body_start, body_entries,
-                        pair_out, force)
+        external(gear, mass, prm, force)
+        gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
         grain_couples(cg_start, gear, mass, cg_state, force)
         correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     grain_orientations(cg_start, gear, mass, inv_dt, cg_state)
@@ -384,7 +350,7 @@ def evaluate_forces_disks(gear, mass, rb, size, grain, inv_mass, link_ij, link_p
     grain_spins(cg_start, gear, mass, inv_dt, cg_state)
     pairs_rows_parallel(pairs, nl_int[0], gear, rb, size, inv_mass, grain, cg_state, prm, pair_out)
     springs_rows_parallel(link_ij, link_par, gear, inv_dt, link_out)
-    gather_parallel(gear, mass, prm, link_start, link_entries, link_out, body_start, body_entries,
-                    pair_out, force)
+    external(gear, mass, prm, force)
+    gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
     grain_couples(cg_start, gear, mass, cg_state, force)
     return STATUS_OK

@@ -1,4 +1,4 @@
-"""The step loop: neighbours → forces → Gear, one Numba call for many steps.
+"""The squares model's step loop: neighbours → forces → Gear, one Numba call for many steps.
 
 One call of ``advance_*`` runs ``nsteps`` steps without returning to Python, so the cost per step is
 the kernels' alone. Each step calls a handful of per-step kernels that loop over all bodies, pairs or
@@ -25,7 +25,7 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     grain, species [N]    int64
     driven [D]            indices of driven wall bodies; drive_ref [D, 3] their (x, y, φ) at phase 0
     link_ij [L, 2], link_start [N+1], link_entries [2L]; link_blk [B, 9·W] static parameter blocks
-                          of link_par, lX [S, 14·W], lR [S, 5·W] link scratch   (forces/beams.py)
+                          of link_par, lX [S, 14·W], lR [S, 5·W] link scratch   (beams.py)
     pairs [K, 2], body_start [N+1], body_entries [2K], nl_ref [N, 2]; nl_int [4]: npairs, ncell, rebuilds, overflow
     cell_start, cell_next, cell_tmp   neighbour scratch
     wv [N, 3, 2]          world vertices scratch
@@ -33,53 +33,24 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig)
     cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks of the box-overlapping pairs: indices,
                           inputs and results, S slots of C = SOA_CHUNK columns with rows
-                          W = SOA_STRIDE apart (forces.contacts.contact_forces_soa)
+                          W = SOA_STRIDE apart (contact.contact_forces_soa)
     pair_out [K, 7]       per pair: fbx, fby, ta, tb, Q, depth ratio, fallback
     link_out [L, 5]       per link: fax, fay, ta, tb, energy
     force [N, 3]          total force (dyn) and torque (dyn·cm) per body at the last evaluation
-    prm [16]              see the P_* indices below
+    prm [NPRM]            step parameters (models/common/constants.py, P_*)
     clock [2]             (phase = ∫Ω dt, rad; unused)
 """
 
-import math
-
-import numpy as np
 from numba import njit, prange
 
-from .forces.beams import LINK_OUT_ROWS, link_forces_soa
-from .forces.contacts import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
-from .integrate import correct, correct_body, predict, predict_parallel
-from .neighbors import build_body_index, build_pairs
-from .simd_math import sincos
-
-# indices into prm
-P_DT = 0
-P_Y = 1
-P_GX = 2
-P_GY = 3
-P_SKIN = 4
-P_LO = 5
-P_CELL = 6
-P_OMEGA = 7
-P_C0 = 8
-P_DISK_Y = 9
-P_DISK_GN = 10
-P_DISK_GS = 11
-P_DISK_MU = 12
-P_DRAG = 13
-NPRM = 16
-
-LINK_BEAM_PAPER = 0
-LINK_BEAM_CONSISTENT = 1
-LINK_SPRING = 2
-
-SPECIES_GRAIN_TRIANGLE = 0
-SPECIES_GRAIN_DISK = 1
-SPECIES_WALL_FREE = 2
-SPECIES_WALL_DRIVEN = 3
-
-STATUS_OK = 0
-STATUS_OVERFLOW = 1
+from ...integrate import correct, correct_body, predict, predict_parallel
+from ...simd_math import sincos
+from ..common.constants import P_DRAG, P_DT, P_GX, P_GY, P_OMEGA, P_Y, STATUS_OK
+from ..common.drive import drive_all
+from ..common.gather import gather_parallel
+from ..common.rebuild import maybe_rebuild
+from .beams import LINK_OUT_ROWS, link_forces_soa
+from .contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
 
 # the parallel step's force lanes (advance_parallel), each with its own buffer and scratch slot:
 # the sums depend on this number, not on the thread count
@@ -91,36 +62,6 @@ LANES = 4
 # (10.0 against 6.0; scripts/profile_step.py prints both for a case). The two give the same
 # blocks, so the choice changes no result.
 PREDICTABLE_PAIRS = 12_000
-
-
-@njit(cache=True)
-def _drive_body(gear, i, ref, phase, omega, dt):
-    """Exact ring motion of a driven body: rotation by −phase about the drum centre.
-
-    Position derivatives of a clockwise rotation: each d/dt applies (x, y) → Ω·(y, −x).
-    """
-    c = math.cos(phase)
-    s = math.sin(phase)
-    x = ref[0] * c + ref[1] * s
-    y = -ref[0] * s + ref[1] * c
-    scale = 1.0
-    fact = 1.0
-    for k in range(6):
-        if k > 0:
-            scale *= omega * dt
-            fact *= k
-            x, y = y, -x
-        gear[k, i, 0] = x * scale / fact
-        gear[k, i, 1] = y * scale / fact
-        gear[k, i, 2] = 0.0
-    gear[0, i, 2] = ref[2] - phase
-    gear[1, i, 2] = -omega * dt
-
-
-@njit(cache=True)
-def drive_all(gear, driven, drive_ref, phase, omega, dt):
-    for d in range(driven.shape[0]):
-        _drive_body(gear, driven[d], drive_ref[d], phase, omega, dt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -188,7 +129,7 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
 @njit(cache=True, inline="always")
 def _gather_column(X, m, a, b, gear, wv, size):
     """Column m of a pair block X [17·SOA_STRIDE]: the world vertices of bodies a and b, their
-    centroids and the smaller size (rows as in forces.contacts.contact_forces_soa)."""
+    centroids and the smaller size (rows as in contact.contact_forces_soa)."""
     C = SOA_STRIDE
     X[m] = wv[a, 0, 0]
     X[C + m] = wv[a, 0, 1]
@@ -231,7 +172,7 @@ def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
 def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding boxes overlap: their
     indices into cand[0:m] and their vertices, centroids and sizes into columns 0..m−1 of X (rows
-    as in forces.contacts.contact_forces_soa). Returns m. Keeps the pair order.
+    as in contact.contact_forces_soa). Returns m. Keeps the pair order.
 
     Two passes: the box test compacts the passing indices without a branch, then their data are
     gathered. Bounding boxes are tighter than the list's circles for triangles, and about half of
@@ -318,7 +259,7 @@ def pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, cand, X, R, pair_
 @njit(cache=True)
 def gather_link_block(link_ij, lo, n, gear, box, inv_dt, X):
     """Body state of links lo..lo+n−1 into columns 0..n−1 of a link block X [14·SOA_STRIDE]
-    (rows as in forces.beams.link_forces_soa)."""
+    (rows as in beams.link_forces_soa)."""
     C = SOA_STRIDE
     for i in range(n):
         a = link_ij[lo + i, 0]
@@ -389,41 +330,6 @@ def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
 
 
 @njit(cache=True, parallel=True)
-def gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force):
-    """Add each body's link and pair rows into force [N, 3] (already holding the external forces),
-    in the fixed CSR order: 2·k for "first body of row k", 2·k + 1 for the second."""
-    for i in prange(force.shape[0]):
-        fx = force[i, 0]
-        fy = force[i, 1]
-        tq = force[i, 2]
-        for e in range(link_start[i], link_start[i + 1]):
-            code = link_entries[e]
-            l = code >> 1
-            if code & 1:
-                fx -= link_out[l, 0]
-                fy -= link_out[l, 1]
-                tq += link_out[l, 3]
-            else:
-                fx += link_out[l, 0]
-                fy += link_out[l, 1]
-                tq += link_out[l, 2]
-        for e in range(body_start[i], body_start[i + 1]):
-            code = body_entries[e]
-            k = code >> 1
-            if code & 1:
-                fx += pair_out[k, 0]
-                fy += pair_out[k, 1]
-                tq += pair_out[k, 3]
-            else:
-                fx -= pair_out[k, 0]
-                fy -= pair_out[k, 1]
-                tq += pair_out[k, 2]
-        force[i, 0] = fx
-        force[i, 1] = fy
-        force[i, 2] = tq
-
-
-@njit(cache=True, parallel=True)
 def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
                           lX, lR, lane_force):
     """The parallel step's force region: the pair chunks and link blocks dealt to LANES lanes (chunk c to lane
@@ -457,39 +363,6 @@ def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half
                 s += lane_force[lane, i, d]
             force[i, d] = s
         correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
-
-
-@njit(cache=True)
-def maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                  cell_start, cell_next, cell_tmp, force_build, with_index):
-    """Rebuild the pair list from the current positions when a body has moved more than skin/2
-    since the last build (or when ``force_build``); the CSR body index only ``with_index``."""
-    n = gear.shape[1]
-    half = 0.5 * prm[P_SKIN]
-    need = force_build
-    if not need:
-        for i in range(n):
-            dx = gear[0, i, 0] - nl_ref[i, 0]
-            dy = gear[0, i, 1] - nl_ref[i, 1]
-            if dx * dx + dy * dy > half * half:
-                need = True
-                break
-    if not need:
-        return STATUS_OK
-    for i in range(n):
-        nl_ref[i, 0] = gear[0, i, 0]
-        nl_ref[i, 1] = gear[0, i, 1]
-    count = build_pairs(nl_ref, rb, grain, prm[P_SKIN], prm[P_LO], prm[P_CELL], nl_int[1],
-                        cell_start, cell_next, cell_tmp, pairs)
-    nl_int[2] += 1
-    if count > pairs.shape[0]:
-        nl_int[3] = count
-        nl_int[0] = 0
-        return STATUS_OVERFLOW
-    nl_int[0] = count
-    if with_index:
-        build_body_index(pairs, count, n, body_start, body_entries)
-    return STATUS_OK
 
 
 @njit(cache=True)
@@ -566,7 +439,3 @@ def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_b
     links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
     gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
     return STATUS_OK
-
-
-def empty_prm():
-    return np.zeros(NPRM)

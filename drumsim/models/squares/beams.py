@@ -33,8 +33,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ..simd_math import atan2
-from .contacts import SOA_CHUNK, SOA_STRIDE
+from ...simd_math import atan2
+from ..common.constants import LINK_OUT_COLS
+from .contact import SOA_CHUNK, SOA_STRIDE
 
 FORM_PAPER = 0
 FORM_CONSISTENT = 1
@@ -93,10 +94,10 @@ def link_force_cs(xa, ya, ca, sa, vxa, vya, wa, xb, yb, cb, sb, vxb, vyb, wb, ua
 
 
 # Structure-of-arrays link blocks (link_forces_soa), laid out like the contact blocks
-# (forces.contacts.SOA_CHUNK columns, rows SOA_STRIDE apart): 14 rows of body state per block,
+# (contact.SOA_CHUNK columns, rows SOA_STRIDE apart): 14 rows of body state per block,
 # the 9 link parameters in static blocks (link_param_blocks), 5 rows of results.
 LINK_X_ROWS = 14
-LINK_OUT_ROWS = 5
+LINK_OUT_ROWS = LINK_OUT_COLS   # the block's result rows are the evaluator's link_out columns
 
 
 def link_param_blocks(link_par):

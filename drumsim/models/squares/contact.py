@@ -13,7 +13,8 @@ import math
 
 from numba import njit
 
-from ..geometry import tri_overlap_xy
+from ...geometry import tri_overlap_xy
+from ..common.constants import PAIR_OUT_COLS
 
 
 # Structure-of-arrays pair blocks (contact_forces_soa): up to SOA_CHUNK columns, rows of X and out
@@ -24,7 +25,7 @@ from ..geometry import tri_overlap_xy
 SOA_CHUNK = 512
 SOA_STRIDE = SOA_CHUNK + 8
 X_ROWS = 17
-OUT_ROWS = 7
+OUT_ROWS = PAIR_OUT_COLS   # the block's result rows are the evaluator's pair_out columns
 
 
 @njit(cache=True, inline="always", error_model="numpy")
