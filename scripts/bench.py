@@ -189,7 +189,8 @@ def case_config(name: str):
         sys.path.insert(0, str(ROOT))
         from drumsim.config import load_config
         c = CASES[name]
-        _CFG[name] = load_config(ROOT / "configs" / c["config"], c["over"])
+        from drumsim.stability import resolve
+        _CFG[name] = resolve(load_config(ROOT / "configs" / c["config"], c["over"]))
     return _CFG[name]
 
 

@@ -45,6 +45,7 @@ from drumsim.models.common import constants as K                                
 from drumsim import numerics as N                                  # noqa: E402
 from drumsim import stability as S                                 # noqa: E402
 from drumsim.config import load_config                             # noqa: E402
+from drumsim.stability import resolve                             # noqa: E402
 from drumsim.integrate import gear_oscillator                      # noqa: E402
 from drumsim.models.squares.build import build, square_triangles   # noqa: E402
 from drumsim.models.squares.stability import link_jacobian         # noqa: E402
@@ -202,7 +203,7 @@ def section_gear(quick):
 def analysis_config(rho, extra=None):
     over = {"grains.density": float(rho), "grains.size_min": 0.1, "grains.size_max": 0.1, "grains.n_grains": 1}
     over.update(extra or {})
-    return load_config(PAPER, over)
+    return resolve(load_config(PAPER, over))
 
 
 def part_matrices(cfg, sc):
@@ -272,7 +273,7 @@ def section_density(densities, star):
             f"for which 1.25·δt = 2.5e-5 s is stable: **ρ = {need[1]:.2f} g/cm²** (bisection on ρ of the "
             "overall δt_max).", ""]
     # the seed-1 bed of configs/paper.toml
-    cfg = load_config(PAPER)
+    cfg = resolve(load_config(PAPER))
     sc = build(cfg, np.random.default_rng(cfg["seed"]))
     rep = S.stability_report(cfg, sc)
     out += [f"For reference, `configs/paper.toml` as run (seed {cfg['seed']}, {sc.n_grains} grains, smallest "
@@ -498,7 +499,7 @@ def grain_wall(rho, P, v, aim, dt=DT, extra=None):
 
 def auto_dt(rho):
     """The step that ``time.dt = "auto"`` gives configs/paper.toml at density ρ (s)."""
-    return load_config(PAPER, {"grains.density": float(rho), "time.dt": "auto"})["time.dt"]
+    return resolve(load_config(PAPER, {"grains.density": float(rho), "time.dt": "auto"}))["time.dt"]
 
 
 def section_restitution(densities):
@@ -517,7 +518,7 @@ def section_restitution(densities):
            "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for rho in densities:
         dt = auto_dt(rho)
-        cfg = load_config(PAPER, {"grains.density": float(rho), "time.dt": dt})
+        cfg = resolve(load_config(PAPER, {"grains.density": float(rho), "time.dt": dt}))
         sc = build(cfg, np.random.default_rng(cfg["seed"]))
         rep = S.stability_report(cfg, sc)
         est = S.self_weight_strain(cfg, sc)["strain"]

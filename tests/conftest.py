@@ -194,3 +194,18 @@ def run_cli(*args, timeout=300, cwd=None, env=None):
         e.update(env)
     return subprocess.run([DRUMSIM, *map(str, args)], capture_output=True, text=True, timeout=timeout,
                           cwd=cwd, env=e)
+
+
+def resolved_config(path=None, overrides=None):
+    """``load_config`` with the "auto" values made numbers, as the runner and Simulation do
+    (config.py builds nothing; drumsim.stability.resolve does)."""
+    from drumsim.config import load_config
+    from drumsim.stability import resolve
+    return resolve(load_config(path, overrides))
+
+
+def resolved_text(text):
+    """``config_from_text`` with the "auto" values made numbers."""
+    from drumsim.config import config_from_text
+    from drumsim.stability import resolve
+    return resolve(config_from_text(text))

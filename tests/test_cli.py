@@ -10,7 +10,7 @@ import time
 import h5py
 import pytest
 
-from conftest import DRUMSIM, TINY, TINY_SCHEDULE, run_cli, set_args
+from conftest import DRUMSIM, TINY, TINY_SCHEDULE, resolved_config, resolved_text, run_cli, set_args
 
 
 def assert_input_error(r, *words):
@@ -65,9 +65,8 @@ def test_unstable_dt_names_dt_density_and_the_largest_stable_dt(tmp_path):
     assert m, line
     dt_max = float(m.group(1))
     assert 1e-6 < dt_max < 1e-4
-    from drumsim.config import load_config
 
-    assert f"grains.density = {load_config(TINY)['grains.density']:g} g/cm²" in line
+    assert f"grains.density = {resolved_config(TINY)['grains.density']:g} g/cm²" in line
     # the number is the boundary the guard applies (to its 3 printed digits)
     from drumsim.errors import InputError
     from drumsim.simulation import Simulation
@@ -227,11 +226,10 @@ def test_configs_lists_every_shipped_config_with_its_description():
 
 def test_run_by_shipped_name(tmp_path):
     """`drumsim run tiny` (not a file here) runs configs/tiny.toml; the run records that file's config."""
-    from drumsim.config import load_config
     run = tmp_path / "run"
     r = run_cli("run", "tiny", "-o", run, *set_args(TINY_SCHEDULE), "--quiet", "--threads", "1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert load_config(run / "config.toml").flat() == load_config(TINY, TINY_SCHEDULE).flat()
+    assert resolved_config(run / "config.toml").flat() == resolved_config(TINY, TINY_SCHEDULE).flat()
 
 
 def test_run_and_config_refuse_an_unknown_name(tmp_path):
@@ -259,11 +257,10 @@ def test_config_prints_every_key_full_width_when_piped():
 
 
 def test_config_of_a_file_prints_the_resolved_config_without_running(tmp_path):
-    from drumsim.config import config_from_text, load_config
     r = run_cli("config", "tiny", "--set", "grains.fill=0.3", "--set", 'time.dt="auto"', cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    cfg = config_from_text(r.stdout)
-    want = load_config(TINY, {"grains.fill": 0.3, "time.dt": "auto"})
+    cfg = resolved_text(r.stdout)
+    want = resolved_config(TINY, {"grains.fill": 0.3, "time.dt": "auto"})
     assert cfg.flat() == want.flat() and isinstance(cfg["time.dt"], float)   # "auto" resolved
     assert list(tmp_path.iterdir()) == []                                   # nothing written
     r = run_cli("config", "--set", "grains.fill=0.3", "--format", "json")   # the built-in demo

@@ -4,9 +4,9 @@ round-trips."""
 import numpy as np
 import pytest
 
-from conftest import CONFIGS, ROOT, TINY, run_cli
-from drumsim.config import (KEYS, config_from_text, configs_dir, demo_path, describe_keys, find_config,
-                            load_config, shipped_configs)
+from conftest import CONFIGS, ROOT, TINY, resolved_config, resolved_text, run_cli
+from drumsim.config import (KEYS, configs_dir, demo_path, describe_keys, find_config,
+                            shipped_configs)
 from drumsim.errors import InputError
 
 SHIPPED = sorted(CONFIGS.glob("*.toml"))
@@ -84,7 +84,7 @@ def test_describe_keys_lists_every_key_with_default_and_range():
     for k in KEYS:
         assert sum(line.split()[0] == k for line in plain if line.strip()) == 1, k
     # the toml form is a config: read back, it gives every default
-    cfg = config_from_text(describe_keys("toml").replace('dt = "auto"', "dt = 1e-5"))
+    cfg = resolved_text(describe_keys("toml").replace('dt = "auto"', "dt = 1e-5"))
     # ("auto" keys come back resolved: the wall by the grain model, 56 elements in the paper's drum)
     assert cfg.flat() == {**{k: key.default for k, key in KEYS.items()}, "time.dt": 1e-5, "drum.wall_elements": 56}
 
@@ -95,7 +95,7 @@ def test_shipped_config_builds_and_advances(path):
     and advances a few hundred steps from its placement with finite, bounded state."""
     from drumsim.simulation import Simulation
 
-    cfg = load_config(path)
+    cfg = resolved_config(path)
     assert set(cfg.flat()) == set(KEYS)
     sim = Simulation(cfg, threads=1)
     assert sim.stability["stable"] and sim.dt <= sim.stability["dt_max"]
@@ -119,17 +119,17 @@ def test_shipped_config_builds_and_advances(path):
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_resolved_config_round_trips(path):
-    cfg = load_config(path)
+    cfg = resolved_config(path)
     text = cfg.to_toml()
-    again = config_from_text(text)
+    again = resolved_text(text)
     assert again.flat() == cfg.flat()
     assert again.to_toml() == text
     assert again["seed"] == cfg["seed"]
 
 
 def test_overrides_round_trip_with_types():
-    cfg = load_config(TINY, {"grains.fill": 0.25, "beams.form": "consistent", "seed": 11, "grains.n_grains": 0})
-    again = config_from_text(cfg.to_toml())
+    cfg = resolved_config(TINY, {"grains.fill": 0.25, "beams.form": "consistent", "seed": 11, "grains.n_grains": 0})
+    again = resolved_text(cfg.to_toml())
     assert again.flat() == cfg.flat()
     assert isinstance(again["grains.fill"], float) and isinstance(again["seed"], int)
     assert again["beams.form"] == "consistent" and again["seed"] == 11
@@ -144,15 +144,15 @@ def test_run_directory_config_reloads_to_the_same_config(tmp_path):
     args = [a for k, v in over.items() for a in ("--set", f"{k}={v}")]
     r = run_cli("run", TINY, "-o", run, *args, "--quiet", "--threads", "1")
     assert r.returncode == 0, r.stderr
-    written = load_config(run / "config.toml")
-    assert written.flat() == load_config(TINY, over).flat()
+    written = resolved_config(run / "config.toml")
+    assert written.flat() == resolved_config(TINY, over).flat()
     assert written["seed"] == 7
     import h5py
 
     with h5py.File(run / "trajectory.h5", "r") as f:
         text = f["parameters/config"][()]
         text = text.decode() if isinstance(text, bytes) else str(text)
-    assert config_from_text(text).flat() == written.flat()
+    assert resolved_text(text).flat() == written.flat()
 
 
 def test_analysis_keys_are_outside_the_config_hash():

@@ -25,7 +25,7 @@ from drumsim.models.disks.forces import (compound_layout, compound_spin, compoun
 from drumsim import models
 from drumsim.models.base import Scenario
 
-from conftest import CONFIGS
+from conftest import CONFIGS, resolved_config
 
 DISKS = CONFIGS / "compare" / "disks.toml"
 COMPOUND = CONFIGS / "compare" / "compound.toml"
@@ -507,11 +507,10 @@ def test_restart_is_bitwise(tmp_path, shape, threads):
 
 # ------------------------------------------------------------------------------------------ set-up
 def test_scenarios_place_without_overlap_and_follow_the_fill_rule():
-    from drumsim.config import load_config
     from drumsim.models.base import n_grains_for_fill
     from drumsim.models.disks.build import AREA_FACTOR, build_disks
     for cfg_path, shape in ((DISKS, "disks"), (COMPOUND, "compound")):
-        cfg = load_config(cfg_path)
+        cfg = resolved_config(cfg_path)
         sc = build_disks(cfg, np.random.default_rng(cfg["seed"]))
         per = 5 if shape == "compound" else 1
         n = sc.n_grains

@@ -9,11 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from conftest import TINY, grain_layout, run_cli, set_args
+from conftest import TINY, grain_layout, resolved_config, run_cli, set_args
 from drumsim import BlowUp, InputError
 from drumsim.analysis.measures import midline_flux, sigma_flow, sigma_flow_windowed
 from drumsim.analysis.strain import BedStrain, link_strain
-from drumsim.config import load_config
 from drumsim.simulation import Simulation
 from drumsim.stability import floor_sig, segment_depth
 
@@ -32,7 +31,7 @@ def test_floor_sig_rounds_down_to_two_digits():
 
 @pytest.mark.parametrize("rho", [2.0, 4.0, 25.0])
 def test_auto_dt_is_the_safety_fraction_of_the_largest_stable_step(rho):
-    cfg = load_config(PAPER, {"grains.density": rho, "time.dt": "auto", "run.max_bed_strain": 1.0})
+    cfg = resolved_config(PAPER, {"grains.density": rho, "time.dt": "auto", "run.max_bed_strain": 1.0})
     dt = cfg["time.dt"]
     assert isinstance(dt, float)
     # the same scenario at that step: its own stability report gives the largest stable step
@@ -43,9 +42,9 @@ def test_auto_dt_is_the_safety_fraction_of_the_largest_stable_step(rho):
 
 
 def test_auto_dt_follows_the_safety_key_and_the_density():
-    a = load_config(PAPER, {"grains.density": 4.0})["time.dt"]
-    b = load_config(PAPER, {"grains.density": 4.0, "time.dt_safety": 0.3})["time.dt"]
-    c = load_config(PAPER, {"grains.density": 16.0})["time.dt"]
+    a = resolved_config(PAPER, {"grains.density": 4.0})["time.dt"]
+    b = resolved_config(PAPER, {"grains.density": 4.0, "time.dt_safety": 0.3})["time.dt"]
+    c = resolved_config(PAPER, {"grains.density": 16.0})["time.dt"]
     assert b == pytest.approx(a / 2, rel=0.1)
     assert c > 1.7 * a            # the beams' frequencies fall as ρ^(−1/2): δt_max grows faster than √ρ
 
@@ -59,7 +58,7 @@ def test_auto_dt_is_recorded_as_a_number_in_config_toml(tmp_path):
     text = (run / "config.toml").read_text()
     line = next(x for x in text.splitlines() if x.startswith("dt ="))
     value = float(line.split("=")[1])
-    assert value == load_config(TINY, {"time.dt": "auto"})["time.dt"]
+    assert value == resolved_config(TINY, {"time.dt": "auto"})["time.dt"]
     assert '"auto"' not in line
 
 

@@ -14,6 +14,7 @@ from drumsim import models
 from drumsim.cli import main
 from drumsim.config import KEYS, describe_keys, load_config
 from drumsim.errors import InputError
+from drumsim.stability import resolve
 
 
 @pytest.fixture
@@ -71,7 +72,8 @@ def test_drumsim_run_runs_a_registered_model_through_the_cli(turned, tmp_path):
     assert n == turned.bodies_per_grain * (grain.max() + 1)
     # the model's own builder placed the bodies: grain 0's first triangle sits where the squares'
     # second does, a quarter turn on
-    sq = models.get("squares").build(load_config(TINY), np.random.default_rng(load_config(TINY)["seed"]))
-    tw = turned.build(load_config(TINY, {"grains.shape": "turned"}), np.random.default_rng(load_config(TINY)["seed"]))
+    cfg = resolve(load_config(TINY))
+    sq = models.get("squares").build(cfg, np.random.default_rng(cfg["seed"]))
+    tw = turned.build(resolve(load_config(TINY, {"grains.shape": "turned"})), np.random.default_rng(cfg["seed"]))
     np.testing.assert_allclose(tw.position[0, :2], sq.position[1, :2], atol=1e-12)
     assert np.all(np.isfinite(pos))

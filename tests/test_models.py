@@ -5,9 +5,9 @@ and gravity (``drum.gravity``) reaching every model's forces and checks."""
 import numpy as np
 import pytest
 
-from conftest import CONFIGS, TINY
+from conftest import CONFIGS, TINY, resolved_config
 from drumsim import models
-from drumsim.config import KEYS, load_config
+from drumsim.config import KEYS
 from drumsim.errors import InputError
 from drumsim.simulation import Simulation
 
@@ -29,7 +29,7 @@ def test_the_registry_names_the_models_and_the_config_offers_them():
     with pytest.raises(InputError, match="grains.shape.*'hexagons'"):
         models.get("hexagons")
     with pytest.raises(InputError, match="grains.shape"):
-        load_config(TINY, {"grains.shape": "hexagons"})
+        resolved_config(TINY, {"grains.shape": "hexagons"})
 
 
 @pytest.mark.parametrize("shape", SHAPES)
@@ -92,7 +92,7 @@ def test_stepper_advance_drives_the_ring(shape):
 def test_every_shipped_config_builds_with_every_shape(path, shape):
     """One switch changes the model: the wall comes from the model, passes its own gap and overlap
     check, and is written resolved into the config."""
-    cfg = load_config(path, {"grains.shape": shape, "time.dt": 1e-5})
+    cfg = resolved_config(path, {"grains.shape": shape, "time.dt": 1e-5})
     model = models.get(shape)
     nw = cfg["drum.wall_elements"]
     assert isinstance(nw, int) and nw == model.wall_elements(cfg)
@@ -103,7 +103,7 @@ def test_every_shipped_config_builds_with_every_shape(path, shape):
 
 
 def test_paper_config_resolves_its_step_for_disks():
-    cfg = load_config(CONFIGS / "paper.toml", {"grains.shape": "disks"})
+    cfg = resolved_config(CONFIGS / "paper.toml", {"grains.shape": "disks"})
     assert cfg["drum.wall_elements"] == 80 and isinstance(cfg["time.dt"], float)
 
 
@@ -112,19 +112,19 @@ def test_squares_auto_wall_keeps_the_counts_the_shipped_configs_had():
     the values configs/ set explicitly before "auto", so their squares runs are unchanged."""
     model = models.get("squares")
     for diameter, n in ((4.0, 56), (8.0, 112), (11.3, 158), (2.0, 26)):
-        cfg = load_config(TINY, {"drum.diameter": diameter, "time.dt": 1e-5})
+        cfg = resolved_config(TINY, {"drum.diameter": diameter, "time.dt": 1e-5})
         assert model.wall_elements(cfg) == n
     disks = models.get("disks")
-    assert disks.wall_elements(load_config(TINY, {"drum.diameter": 4.0, "time.dt": 1e-5})) == 80
+    assert disks.wall_elements(resolved_config(TINY, {"drum.diameter": 4.0, "time.dt": 1e-5})) == 80
 
 
 def test_an_explicit_wall_is_kept():
-    cfg = load_config(TINY, {"drum.diameter": 4.0, "drum.wall_elements": 50, "time.dt": 1e-5})
+    cfg = resolved_config(TINY, {"drum.diameter": 4.0, "drum.wall_elements": 50, "time.dt": 1e-5})
     assert cfg["drum.wall_elements"] == 50
     with pytest.raises(InputError, match="drum.wall_elements' = 56.*grains.shape = 'disks'"):
         small_sim("disks", **{"drum.wall_elements": 56, "drum.diameter": 4.0})
     with pytest.raises(InputError, match="drum.wall_elements' = 'many': expected an integer or \"auto\""):
-        load_config(TINY, {"drum.wall_elements": "many"})
+        resolved_config(TINY, {"drum.wall_elements": "many"})
 
 
 # ------------------------------------------------------------------------------------------ gravity
