@@ -4,6 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 DRUMSIM := $(VENV)/bin/drumsim
 STAMP := $(VENV)/.installed
+RUN_STAMP := $(VENV)/.installed-run
 
 .PHONY: run test lint config-docs sdist bench peers-venv install paper paper-quick compare clean help
 .DELETE_ON_ERROR:
@@ -11,9 +12,14 @@ STAMP := $(VENV)/.installed
 help:
 	@echo "make run | test | lint | config-docs | sdist | bench | paper | paper-quick | compare | fidelity | transition | large | paper-dt | sweep SWEEP=... | clean"
 
-$(STAMP): pyproject.toml setup.py
+# `make run` needs drumsim alone; `make test` and the rest add the test, lint and dask extras
+$(RUN_STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e .
+	touch $@
+
+$(STAMP): $(RUN_STAMP)
 	$(PY) -m pip install -q -e ".[test,lint,dask]"
 	touch $@
 
@@ -23,7 +29,7 @@ install: $(STAMP)
 run_or_resume = if [ -f $(2)/checkpoint.h5 ]; then $(DRUMSIM) run $(1) -o $(2) --resume; \
                 else $(DRUMSIM) run $(1) -o $(2) $(3); fi
 
-run: $(STAMP)
+run: $(RUN_STAMP)
 	$(call run_or_resume,configs/demo.toml,runs/demo)
 	$(DRUMSIM) analyze runs/demo
 

@@ -1,4 +1,4 @@
-"""Command line (docs/CLI.md): ``drumsim run | analyze | sweep | config | configs``.
+"""Command line (docs/CLI.md): ``drumsim run | analyze | export | diff | sweep | config | configs``.
 
 Exit codes: 0 done; 1 the run failed (after a checkpoint); 2 bad input (one line on stderr, no
 traceback); 75 interrupted by SIGINT/SIGTERM after a checkpoint.
@@ -51,7 +51,8 @@ def main(ctx):
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a config key (TOML value)")
 @click.option("--resume", is_flag=True, help="continue the run in the run directory from its checkpoint")
 @click.option("--quiet", is_flag=True, help="no progress and no summary")
-@click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Numba threads (default run.threads, 1)")
+@click.option("--threads", type=click.IntRange(0, 1024), default=None,
+              help="Numba threads, 0 = all cores (default run.threads, 1)")
 @click.option("--overwrite", is_flag=True, help="replace the drumsim output already in the run directory")
 @click.option("--from", "source", default=None, metavar="RUN[:TIME]",
               help="start from another run's state: its last checkpoint, or at TIME s its kept checkpoint "
@@ -63,6 +64,10 @@ def run(config, run_dir, sets, resume, quiet, threads, overwrite, source):
     from .runner import execute_run
 
     overrides = parse_set(sets)
+    if threads == 0:       # as run.threads = 0: every core Numba may use
+        import numba
+
+        threads = numba.config.NUMBA_NUM_THREADS
     if config is not None:
         config = find_config(config)
     if run_dir is None:
@@ -84,7 +89,54 @@ def analyze(run_dir, no_figures, movie, sets):
     from .config import parse_set
 
     analyze_run(run_dir, figures=not no_figures, movie=movie, settings=parse_set(sets))
+    _say_written(run_dir, movie)
     return 0
+
+
+def _say_written(run_dir, movie):
+    """Where ``drumsim analyze`` wrote its files, one line each (docs/CLI.md)."""
+    from pathlib import Path
+
+    d = Path(run_dir)
+    a = d / "analysis"
+    click.echo(f"wrote {a / 'summary.json'}, {a / 'stages.csv'} (units: {a / 'stages.units.csv'})")
+    figs = sorted(p.name for p in (a / "figures").glob("*.png")) if (a / "figures").is_dir() else []
+    if figs:
+        click.echo(f"wrote {len(figs)} figures in {a / 'figures'}/: {', '.join(figs)}")
+    if movie:
+        click.echo(f"wrote {a / f'movie.{movie}'}")
+    if (d / "trajectory.xdmf").is_file():
+        click.echo(f"wrote {d / 'trajectory.xdmf'} and {d / 'trajectory-last.xdmf'} (with "
+                   f"{d / 'trajectory-polygons.h5'}) for ParaView; `drumsim export {d}` writes LAMMPS dumps for OVITO")
+
+
+@main.command()
+@click.argument("run_dir", type=click.Path(file_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["lammps"]), default="lammps",
+              help="lammps: a dump custom of every body per frame (+ a dump local of the contacts), for OVITO")
+@click.option("-o", "--output", "out_dir", default=None, help="where to write (default RUN/export)")
+def export(run_dir, fmt, out_dir):
+    """Write a run's trajectory in a format OVITO reads (LAMMPS dump text, units cgs; docs/RUNDIR.md)."""
+    from .io.lammpsdump import write_lammps
+
+    for path in write_lammps(run_dir, out_dir):
+        click.echo(f"wrote {path}")
+    return 0
+
+
+@main.command()
+@click.argument("run_a", type=click.Path(file_okay=False))
+@click.argument("run_b", type=click.Path(file_okay=False))
+@click.option("--rtol", type=click.FloatRange(0.0), default=1e-9, show_default=True,
+              help="relative tolerance for floating-point datasets")
+@click.option("--atol", type=click.FloatRange(0.0), default=0.0, show_default=True,
+              help="absolute tolerance for floating-point datasets")
+def diff(run_a, run_b, rtol, atol):
+    """Say whether two run directories hold the same physics, item by item, ignoring provenance
+    (exit 0 the same, 1 different)."""
+    from .rundiff import diff_runs
+
+    return 0 if diff_runs(run_a, run_b, rtol=rtol, atol=atol, say=click.echo) else 1
 
 
 @main.command()

@@ -27,7 +27,6 @@ from .errors import EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputErr
 from .io.rundir import (CHECKPOINT, RunLock, config_hash, ensure_space, existing_outputs, fault, read_run_config,
                          remove_leftovers, remove_outputs)
 from .observables import NAMES, SHAPES, UNITS
-from .console import kernels_cached
 from .io.atomic import atomic_write_text
 from .provenance import RUN_JSON, author, build_provenance, describe, new_record, run_record, utc_now
 
@@ -372,8 +371,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             if Path(source.record["run"]) == run_dir.resolve():
                 raise InputError(f"--from {source_spec}: the source is the run directory itself; use --resume")
         reporter = Reporter(quiet=quiet, console=console)
-        if not kernels_cached():            # building the Simulation is what compiles them
-            reporter.announce_compiling()
+        reporter.watch_compiles()           # building the Simulation is what compiles them
         run = Run(cfg, run_dir, resume, threads, reporter.update, source=source,
                   source_spec=source_spec)   # reads only: nothing written yet
         created = not run_dir.exists()
@@ -477,6 +475,8 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             run.log.close()
         if lock is not None:
             lock.release()
+        if reporter is not None:
+            reporter.unwatch()
 
 
 def _report(run, line: str) -> None:

@@ -99,6 +99,24 @@ class Bodies:
         return np.where(self.is_disk, math.pi * self.radius ** 2, self.triangle_areas())
 
 
+# HDF5 shares one open file per process and refuses to open it again with other locking flags
+# ("file locking flag values don't match"); the reader opens with locking off (a running writer
+# elsewhere must not stop it), h5py.File(path) alone asks for locking on (docs/API.md)
+LOCKING_CLASH = ("{path}: already open in this process with HDF5 file locking on (a plain h5py.File(path)?); "
+                 "HDF5 cannot open one file twice with different locking flags. The file is fine: close the "
+                 "other handle, or open it with h5py.File(path, 'r', locking=False) as drumsim does "
+                 "(or use the reader's own handle, RunData.h5)")
+
+
+def unit_str(raw) -> str | None:
+    """A ``unit`` attribute as ``str`` (h5py gives fixed-length ASCII strings as bytes), or None."""
+    if raw is None:
+        return None
+    if isinstance(raw, np.ndarray) and raw.shape == ():
+        raw = raw[()]
+    return raw.decode("ascii", "replace") if isinstance(raw, (bytes, np.bytes_)) else str(raw)
+
+
 def _open_h5(path: Path) -> h5py.File:
     if not path.exists():
         raise InputError(f"{path}: no such file (not a drumsim run directory?)")
@@ -114,8 +132,10 @@ def _open_h5(path: Path) -> h5py.File:
         # locking=False: a writer elsewhere must not make the reader fail, and we never write
         return h5py.File(path, "r", locking=False)
     except OSError as exc:
-        # h5py: "Unable to synchronously open file (truncated file: eof = …, stored_eof = …)"
         msg = _one_line(exc)
+        if "locking flag" in msg or "unable to lock file" in msg.lower():
+            raise InputError(LOCKING_CLASH.format(path=path)) from None
+        # h5py: "Unable to synchronously open file (truncated file: eof = …, stored_eof = …)"
         detail = msg[msg.find("(") + 1:msg.rfind(")")] if "(" in msg and ")" in msg else msg
         raise InputError(f"{path}: truncated or corrupt HDF5 file ({detail or 'unreadable'})") from None
 
@@ -125,8 +145,7 @@ def _check_unit(path: Path, ds, name: str):
     field = BY_NAME.get(name)
     if field is None or "unit" not in ds.attrs:
         return
-    raw = ds.attrs["unit"]
-    unit = raw.decode() if isinstance(raw, bytes) else str(raw)
+    unit = unit_str(ds.attrs["unit"])
     if unit != field.unit and LEGACY_UNITS.get(unit, "?") != field.unit:
         raise InputError(f"{path}: {ds.name} has unit {unit!r}; drumsim reads {name} in "
                          f"{field.unit or 'no unit (dimensionless)'!s}")
@@ -170,6 +189,39 @@ class RunData:
             self._f.close()
             raise
         self._grain_motion = None
+
+    @property
+    def h5(self) -> h5py.File:
+        """The open ``trajectory.h5`` (read-only, file locking off): read any dataset through it
+        rather than opening the file a second time (docs/API.md, "HDF5 file locking")."""
+        if self._f is None:
+            raise InputError(f"{self.trajectory_path}: the run is closed")
+        return self._f
+
+    @property
+    def units(self) -> dict:
+        """Every dataset of ``trajectory.h5`` that carries a ``unit`` attribute: its path (without the
+        leading ``/``) → the unit as ``str`` (``"cm"``, ``"cm s-1"``, ``"g cm+2 s-2"``), and every
+        quantity name of the observables and of ``/particles/bodies`` (``"omega"``, ``"position"``,
+        ``"mass"``) → its unit. Dimensionless data have no entry."""
+        if getattr(self, "_units", None) is None:
+            out = {}
+
+            def visit(name, obj):
+                if isinstance(obj, h5py.Dataset) and "unit" in obj.attrs:
+                    out[name] = unit_str(obj.attrs["unit"])
+
+            self.h5.visititems(visit)
+            short = {}
+            for name, unit in out.items():
+                parts = name.split("/")
+                if parts[0] == "observables" and parts[-1] == "value":
+                    short[parts[1]] = unit
+                elif parts[:2] == ["particles", "bodies"]:
+                    key = parts[2] if parts[-1] != "value" else parts[-2]
+                    short.setdefault(key if key != "shape" else parts[-1], unit)
+            self._units = {**out, **{k: v for k, v in short.items() if k not in out}}
+        return dict(self._units)
 
     # -- context manager -------------------------------------------------------------------
     def close(self):

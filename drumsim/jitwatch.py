@@ -1,0 +1,134 @@
+"""Say when Numba compiles, whatever the install (docs/CLI.md, "Progress").
+
+Numba's disk cache is keyed on each source file's absolute path and modification stamp, so whether
+the cache folder holds *some* compiled kernels says nothing about whether *this* install's kernels
+are in it: a second install of the same sources (a wheel, a fresh clone, a venv elsewhere) shares
+the folder (drumsim/__init__.py names it after a hash of the sources) and compiles anyway. Rather
+than guess from the folder, this module listens to Numba's own event ``numba:compile``, which Numba
+fires exactly when it compiles a function (after a cache miss) and never when it loads one from the
+cache: a compile is announced the moment it starts, for every kernel family (the triangle model,
+the disk models, the contact output), from any install, and never when nothing compiles.
+
+    watch = CompileWatch(say)      # say(text): where the lines go
+    with watch:                    # this thread's compiles are announced through say()
+        ...                        # build the Simulation, run
+        watch.report()             # "compiled in 74 s", once the compiling is over
+
+The listener is process-wide (installed once); each thread has at most one active watch, so sweep
+points run in threads announce their own compiles.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+# (module prefix or word, the family's name, seconds a cold compile took on the 2-core AMD EPYC VM,
+# measured with drumsim run on an empty NUMBA_CACHE_DIR, 2026-12-20; docs/CLI.md)
+FAMILIES = (
+    ("drumsim.io.contacts", "the contact output (output.contacts)", 25),
+    ("disks", "the disk models", 40),
+    ("drumsim", "the triangle model", 75),
+)
+
+AGAIN_REPORTED = 10.0   # s: a later compile of a family already announced is reported when this long
+
+_local = threading.local()
+_install_lock = threading.Lock()
+_installed = False
+
+
+def family_of(module: str | None) -> tuple[str, int] | None:
+    """The kernel family of a module (its name and a cold compile's seconds), or None when the
+    module is not drumsim's (other packages' Numba functions are not announced)."""
+    if not module or not module.startswith("drumsim"):
+        return None
+    for key, name, est in FAMILIES:
+        if module.startswith(key) or ("." not in key and key in module):
+            return name, est
+    return None
+
+
+def _install() -> None:
+    global _installed
+    with _install_lock:
+        if _installed:
+            return
+        from numba.core import event
+
+        class _Listener(event.Listener):
+            def on_start(self, ev):
+                depth = getattr(_local, "depth", 0)
+                _local.depth = depth + 1
+                watch = getattr(_local, "watch", None)
+                if watch is not None and depth == 0:
+                    disp = (ev.data or {}).get("dispatcher")
+                    fn = getattr(disp, "py_func", None)
+                    watch._started(getattr(fn, "__module__", None), getattr(fn, "__qualname__", "?"))
+
+            def on_end(self, ev):
+                _local.depth = max(0, getattr(_local, "depth", 1) - 1)
+                watch = getattr(_local, "watch", None)
+                if watch is not None and _local.depth == 0:
+                    watch._ended()
+
+        event.register("numba:compile", _Listener())
+        _installed = True
+
+
+class CompileWatch:
+    """Announce this thread's Numba compiles of drumsim kernels through ``say(text)``: one line when
+    compiling begins (the family and an estimate), and :meth:`report` one line when it is over."""
+
+    def __init__(self, say):
+        self.say = say
+        self._open = None          # [family, t_start, t_last_end, n_functions, again] until reported
+        self._prev = None
+        self.seconds = 0.0         # compile time announced so far (s, wall)
+        self.families: list[str] = []
+
+    def __enter__(self):
+        _install()
+        self._prev = getattr(_local, "watch", None)
+        _local.watch = self
+        return self
+
+    def __exit__(self, *exc):
+        _local.watch = self._prev
+        return False
+
+    def _started(self, module, qualname):
+        fam = family_of(module)
+        if fam is None:
+            return
+        now = time.perf_counter()
+        if self._open is not None:
+            self._open[3] += 1
+            return
+        name, est = fam
+        self._open = [name, now, now, 1, name in self.families]
+        if name in self.families:       # more of a family already announced: reported if long
+            return
+        self.families.append(name)
+        self.say(f"compiling the Numba kernels of {name} ({module}.{qualname} is not in this install's "
+                 f"cache; about {est} s on 2 cores, cached for the next run) …")
+
+    def _ended(self):
+        if self._open is not None:
+            self._open[2] = time.perf_counter()
+
+    @property
+    def compiling(self) -> bool:
+        """An announced compile that :meth:`report` has not closed yet."""
+        return self._open is not None
+
+    def report(self) -> None:
+        """Close the announced compile, if any: ``compiled … in N s``."""
+        if self._open is None:
+            return
+        name, t0, t1, n, again = self._open
+        self._open = None
+        dur = (t1 if t1 > t0 else time.perf_counter()) - t0
+        self.seconds += dur
+        if not again or dur >= AGAIN_REPORTED:
+            self.say(f"compiled {'more of ' if again else ''}{name} in {dur:.0f} s ({n} top-level function(s))")
