@@ -23,13 +23,11 @@ from __future__ import annotations
 import threading
 import time
 
-# (module prefix or word, the family's name, seconds a cold compile took on the 2-core AMD EPYC VM,
-# measured with drumsim run on an empty NUMBA_CACHE_DIR, 2026-12-20; docs/CLI.md)
-FAMILIES = (
-    ("drumsim.io.contacts", "the contact output (output.contacts)", 25),
-    ("disks", "the disk models", 40),
-    ("drumsim", "the triangle model", 75),
-)
+# seconds a cold compile took on the 2-core AMD EPYC VM (`drumsim run tiny` on an empty
+# NUMBA_CACHE_DIR, 2026-12-20; docs/CLI.md): per grain model, and the contact output's kernels
+MODEL_SECONDS = {"squares": 40, "disks": 40, "compound": 40}
+CONTACTS_MODULE = "drumsim.io.contacts"
+CONTACTS_SECONDS = 25
 
 AGAIN_REPORTED = 10.0   # s: a later compile of a family already announced is reported when this long
 
@@ -38,15 +36,17 @@ _install_lock = threading.Lock()
 _installed = False
 
 
-def family_of(module: str | None) -> tuple[str, int] | None:
-    """The kernel family of a module (its name and a cold compile's seconds), or None when the
-    module is not drumsim's (other packages' Numba functions are not announced)."""
+def family_of(module: str | None, model: str | None = None) -> tuple[str, int] | None:
+    """The kernel family of a module compiled while a run of grain model ``model`` builds or
+    steps: its name and a cold compile's seconds; None when the module is not drumsim's (other
+    packages' Numba functions are not announced)."""
     if not module or not module.startswith("drumsim"):
         return None
-    for key, name, est in FAMILIES:
-        if module.startswith(key) or ("." not in key and key in module):
-            return name, est
-    return None
+    if module.startswith(CONTACTS_MODULE):
+        return "the contact output (output.contacts)", CONTACTS_SECONDS
+    if model:
+        return f"the {model} model", MODEL_SECONDS.get(model, 60)
+    return "drumsim", 60
 
 
 def _install() -> None:
@@ -80,8 +80,9 @@ class CompileWatch:
     """Announce this thread's Numba compiles of drumsim kernels through ``say(text)``: one line when
     compiling begins (the family and an estimate), and :meth:`report` one line when it is over."""
 
-    def __init__(self, say):
+    def __init__(self, say, model: str | None = None):
         self.say = say
+        self.model = model         # grains.shape of the run: names the family
         self._open = None          # [family, t_start, t_last_end, n_functions, again] until reported
         self._prev = None
         self.seconds = 0.0         # compile time announced so far (s, wall)
@@ -98,7 +99,7 @@ class CompileWatch:
         return False
 
     def _started(self, module, qualname):
-        fam = family_of(module)
+        fam = family_of(module, self.model)
         if fam is None:
             return
         now = time.perf_counter()

@@ -207,10 +207,12 @@ class Reporter:
         if not self.quiet:
             self.console.print(text)
 
-    def watch_compiles(self):
+    def watch_compiles(self, model: str | None = None):
         """Announce from now on, in this thread, every Numba compile of a drumsim kernel (building
         the Simulation compiles the model's kernels on a cold cache, the first frame with
-        ``output.contacts`` the contact output's); :meth:`unwatch` ends it."""
+        ``output.contacts`` the contact output's); ``model``: grains.shape, which names them.
+        :meth:`unwatch` ends it."""
+        self.watch.model = model
         self.watch.__enter__()
 
     def unwatch(self):

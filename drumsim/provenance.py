@@ -36,11 +36,12 @@ def git_state(path: Path | None = None) -> dict | None:
     """``{"commit": sha, "dirty": bool}`` of the git checkout holding ``path`` (default: drumsim's
     own sources), or None when drumsim is not run from a checkout (an installed package) or git is
     missing. ``dirty``: tracked files differ from the commit (untracked files do not count: run
-    directories inside a checkout would make every run dirty)."""
+    directories inside a checkout would make every run dirty). An installed package (no checkout)
+    gives the commit stamped into it at build time (:func:`build_info`, with ``"source": "build"``)."""
     src = Path(path) if path is not None else Path(__file__).resolve().parent
     root = next((p for p in (src, *src.parents) if (p / ".git").exists()), None)
     if root is None:
-        return None
+        return build_info() if path is None else None
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                                 text=True, timeout=10, check=False)
@@ -51,6 +52,23 @@ def git_state(path: Path | None = None) -> dict | None:
     if commit.returncode != 0 or status.returncode != 0:
         return None
     return {"commit": commit.stdout.strip(), "dirty": bool(status.stdout.strip())}
+
+
+BUILD_INFO = "_build_info.json"
+
+
+def build_info() -> dict | None:
+    """The commit stamped into an installed package when it was built (setup.py writes
+    ``drumsim/_build_info.json``): ``{"commit", "dirty", "built_utc", "source": "build"}``, or None."""
+    p = Path(__file__).resolve().parent / BUILD_INFO
+    try:
+        info = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict) or not isinstance(info.get("commit"), str):
+        return None
+    return {"commit": info["commit"], "dirty": bool(info.get("dirty")), "built_utc": info.get("built_utc"),
+            "source": "build"}
 
 
 def _user() -> str:

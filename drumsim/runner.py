@@ -371,7 +371,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             if Path(source.record["run"]) == run_dir.resolve():
                 raise InputError(f"--from {source_spec}: the source is the run directory itself; use --resume")
         reporter = Reporter(quiet=quiet, console=console)
-        reporter.watch_compiles()           # building the Simulation is what compiles them
+        reporter.watch_compiles(cfg["grains.shape"])   # building the Simulation is what compiles them
         run = Run(cfg, run_dir, resume, threads, reporter.update, source=source,
                   source_spec=source_spec)   # reads only: nothing written yet
         created = not run_dir.exists()
