@@ -25,9 +25,9 @@ import time
 
 # seconds a cold compile took on the 2-core AMD EPYC VM (`drumsim run tiny` on an empty
 # NUMBA_CACHE_DIR, 2026-12-20; docs/CLI.md): per grain model, and the contact output's kernels
-MODEL_SECONDS = {"squares": 40, "disks": 40, "compound": 40}
+MODEL_SECONDS = {"squares": 45, "disks": 15, "compound": 15}
 CONTACTS_MODULE = "drumsim.io.contacts"
-CONTACTS_SECONDS = 25
+CONTACTS_SECONDS = 60
 
 AGAIN_REPORTED = 10.0   # s: a later compile of a family already announced is reported when this long
 
@@ -87,6 +87,8 @@ class CompileWatch:
         self._prev = None
         self.seconds = 0.0         # compile time announced so far (s, wall)
         self.families: list[str] = []
+        self._timer = None         # threading.Timer of a burst not announced (more of a family)
+        self._active = False       # a top-level compile is going on now
 
     def __enter__(self):
         _install()
@@ -102,19 +104,34 @@ class CompileWatch:
         fam = family_of(module, self.model)
         if fam is None:
             return
-        now = time.perf_counter()
-        if self._open is not None:
-            self._open[3] += 1
-            return
         name, est = fam
-        self._open = [name, now, now, 1, name in self.families]
-        if name in self.families:       # more of a family already announced: reported if long
+        now = time.perf_counter()
+        self._active = True
+        if self._open is not None:
+            if name == self._open[0] or name in self.families:
+                self._open[3] += 1
+                return
+            self.report()               # a new family within a burst: close the one open, announce this
+        again = name in self.families
+        self._open = [name, now, now, 1, again]
+        if again:                       # more of a family already announced: said when it is long
+            timer = threading.Timer(AGAIN_REPORTED, self._late, args=(self._open,))
+            timer.daemon = True
+            self._timer = timer
+            timer.start()
             return
         self.families.append(name)
         self.say(f"compiling the Numba kernels of {name} ({module}.{qualname} is not in this install's "
                  f"cache; about {est} s on 2 cores, cached for the next run) …")
 
+    def _late(self, burst):
+        """A compile of a family announced before has gone on for AGAIN_REPORTED s: say so now."""
+        if self._open is burst and burst[4] is True and self._active:
+            burst[4] = "late"
+            self.say(f"compiling more Numba kernels of {burst[0]} ({AGAIN_REPORTED:.0f} s so far) …")
+
     def _ended(self):
+        self._active = False
         if self._open is not None:
             self._open[2] = time.perf_counter()
 
@@ -129,6 +146,9 @@ class CompileWatch:
             return
         name, t0, t1, n, again = self._open
         self._open = None
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
         dur = (t1 if t1 > t0 else time.perf_counter()) - t0
         self.seconds += dur
         if not again or dur >= AGAIN_REPORTED:

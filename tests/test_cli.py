@@ -206,13 +206,7 @@ def test_output_that_is_not_a_terminal_is_full_width(tmp_path):
     assert "avalanches" in r.stdout and "aval…" not in r.stdout
 
 
-def test_kernels_cached_reads_the_numba_cache(tmp_path, monkeypatch):
-    from drumsim.console import kernels_cached
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
-    assert kernels_cached() is False
-    (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "k.nbi").write_bytes(b"")
-    assert kernels_cached() is True
+# the compile announcement (Numba's compile event, any install): tests/test_newcomer.py
 
 
 # ------------------------------------------------------- shipped configs and `drumsim config` (issue 12)
@@ -289,37 +283,4 @@ def test_run_from_is_an_option_and_excludes_resume(tmp_path):
     assert "--from and --resume exclude each other" in r.stderr and not (tmp_path / "x").exists()
 
 
-def test_cold_cache_says_compiling_before_the_kernels_compile(tmp_path, monkeypatch):
-    """On a cold Numba cache the console says that the kernels are compiling before the Simulation
-    is built (building it compiles them: a minute of silence otherwise), and the log keeps the line."""
-    import io
-
-    from rich.console import Console
-
-    from drumsim import runner
-    from drumsim.progress import COMPILING
-
-    out = io.StringIO()
-    seen_at_build = []
-    real_run = runner.Run
-
-    def spying_run(*args, **kwargs):
-        seen_at_build.append(out.getvalue())
-        return real_run(*args, **kwargs)
-
-    monkeypatch.setattr(runner, "kernels_cached", lambda: False)
-    monkeypatch.setattr(runner, "Run", spying_run)
-    code = runner.execute_run(TINY, tmp_path / "run", overrides=TINY_SCHEDULE, threads=1,
-                              console=Console(file=out, width=200))
-    assert code == 0
-    assert seen_at_build and COMPILING in seen_at_build[0]           # said before the build
-    printed = out.getvalue()
-    assert printed.index(COMPILING) < printed.index("drumsim: ")     # and before the start line
-    log = (tmp_path / "run" / "log.txt").read_text(encoding="utf-8")
-    assert COMPILING in log
-    # a warm cache says nothing of it
-    out2 = io.StringIO()
-    monkeypatch.setattr(runner, "kernels_cached", lambda: True)
-    assert runner.execute_run(TINY, tmp_path / "run2", overrides=TINY_SCHEDULE, threads=1,
-                              console=Console(file=out2, width=200)) == 0
-    assert COMPILING not in out2.getvalue()
+# a cold cache announced before the build: tests/test_newcomer.py, test_the_run_announces_through_the_reporter_*

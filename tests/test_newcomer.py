@@ -157,6 +157,40 @@ def test_families_are_named_and_other_packages_are_not_announced():
     assert family_of("shapely.ops", "squares") is None and family_of(None) is None
 
 
+def test_every_family_is_announced_also_inside_a_burst_of_another(monkeypatch):
+    """The first sample compiles more of the model, then the first frame the contact output, with no
+    report between them: the contact output is announced all the same; a long compile of more of a
+    family already announced is said while it goes on."""
+    import time
+
+    from drumsim import jitwatch
+
+    lines = []
+    w = jitwatch.CompileWatch(lines.append, model="squares")
+    w._started("drumsim.forces.beams", "link_force")
+    w._ended()
+    w.report()
+    assert len(lines) == 2 and "the squares model" in lines[0] and lines[1].startswith("compiled the squares")
+    w._started("drumsim.observables", "measure")          # more of the model: not announced
+    w._ended()
+    assert len(lines) == 2
+    w._started("drumsim.neighbors", "build_pairs")
+    w._ended()
+    w._started("drumsim.io.contacts", "_pair_contacts")   # a new family inside the same burst
+    assert len(lines) == 3 and lines[2].startswith("compiling the Numba kernels of the contact output")
+    w._ended()
+    w.report()
+    assert lines[-1].startswith("compiled the contact output")
+    monkeypatch.setattr(jitwatch, "AGAIN_REPORTED", 0.05)
+    n = len(lines)
+    w._started("drumsim.io.contacts", "other")              # more of an announced family, and long
+    time.sleep(0.3)
+    assert lines[n].startswith("compiling more Numba kernels of the contact output")
+    w._ended()
+    w.report()
+    assert lines[-1].startswith("compiled more of the contact output")
+
+
 def test_the_run_announces_through_the_reporter_into_console_and_log(tmp_path, monkeypatch):
     """The runner's watch: a compile that starts while the Simulation is built is said on the
     console before the start line, and kept in the log; nothing is said on a warm cache."""
