@@ -27,7 +27,7 @@ import time
 # NUMBA_CACHE_DIR, 2026-12-20; docs/CLI.md): per grain model, and the contact output's kernels
 MODEL_SECONDS = {"squares": 45, "disks": 15, "compound": 15}
 CONTACTS_MODULE = "drumsim.io.contacts"
-CONTACTS_SECONDS = 60
+CONTACTS_SECONDS = 90
 
 AGAIN_REPORTED = 10.0   # s: a later compile of a family already announced is reported when this long
 
@@ -43,7 +43,7 @@ def family_of(module: str | None, model: str | None = None) -> tuple[str, int] |
     if not module or not module.startswith("drumsim"):
         return None
     if module.startswith(CONTACTS_MODULE):
-        return "the contact output (output.contacts)", CONTACTS_SECONDS
+        return "the contact output", CONTACTS_SECONDS
     if model:
         return f"the {model} model", MODEL_SECONDS.get(model, 60)
     return "drumsim", 60
