@@ -151,12 +151,14 @@ class RunLog:
         self.path = path
         self._f = open(path, "a", encoding="utf-8", buffering=1)  # noqa: SIM115 (open for the run's life)
 
-    def write(self, text: str) -> None:
+    def write(self, text: str, when: str | None = None) -> None:
+        """Append ``text`` (one or more lines), each stamped ``when`` (default now, UTC)."""
         if self._f is None:
             return
+        stamp = when or utc_now()
         try:
             for line in str(text).splitlines() or [""]:
-                self._f.write(f"{utc_now()} {line.rstrip()}\n")
+                self._f.write(f"{stamp} {line.rstrip()}\n")
         except OSError as exc:
             print(f"warning: {self.path}: cannot write the log ({exc.strerror or exc}); going on "
                   f"without it", file=sys.stderr)
@@ -203,7 +205,7 @@ class Reporter:
         if self.log is not None:
             self.log.write(text)
         else:
-            self._early.append(text)
+            self._early.append((utc_now(), text))
         if not self.quiet:
             self.console.print(text)
 
@@ -228,8 +230,8 @@ class Reporter:
     def start(self, run):
         sim = run.sim
         if self.log is not None:
-            for line in self._early:           # (printed when they happened, before the log was open)
-                self.log.write(line)
+            for when, line in self._early:     # (printed when they happened, before the log was open)
+                self.log.write(line, when=when)
             self._early.clear()
         self.watch.report()
         total_t = sim.total_steps * sim.dt
