@@ -321,6 +321,63 @@ def test_export_lammps_every_body_frame_and_contact(contact_run):
         assert sum(len(s["data"]) for s in local) > 0
 
 
+LAMMPS_READ = textwrap.dedent('''
+    import json, sys
+    import numpy as np
+    from lammps import lammps
+    lmp = lammps(cmdargs=["-log", "none", "-screen", "none"])
+    for c in ("units cgs", "atom_style atomic", "atom_modify map array", "region box block -9 9 -9 9 -1 1",
+              "create_box 4 box", "mass * 1.0"):
+        lmp.command(c)
+    out = []
+    for s in json.loads(sys.argv[2]):
+        lmp.command(f"read_dump {sys.argv[1]} {s} x y z vx vy vz type box yes add keep")
+        ids = np.array(lmp.numpy.extract_atom("id"))
+        o = np.argsort(ids)
+        x, v = np.array(lmp.numpy.extract_atom("x")), np.array(lmp.numpy.extract_atom("v"))
+        box = lmp.extract_box()
+        out.append({"n": lmp.get_natoms(), "id": ids[o].tolist(), "x": x[o, :2].tolist(), "v": v[o, :2].tolist(),
+                    "type": np.array(lmp.numpy.extract_atom("type"))[o].tolist(), "lo": box[0], "hi": box[1]})
+    print(json.dumps(out))
+''')
+
+
+def _peer_python():
+    """The LAMMPS peer environment (Makefile: PEERS_VENV, `make peers-venv`), or None."""
+    cand = os.environ.get("PEER_PYTHON") or str(Path.home() / ".cache" / "drumsim" / "peers-venv" / "bin" / "python")
+    if not Path(cand).exists():
+        return None
+    env = {**os.environ, "LD_LIBRARY_PATH": str(Path(cand).parent.parent / "lib")}
+    r = subprocess.run([cand, "-c", "import lammps"], capture_output=True, env=env, timeout=60)
+    return (cand, env) if r.returncode == 0 else None
+
+
+def test_lammps_read_dump_reads_the_export(contact_run):
+    """LAMMPS itself (read_dump, from the peer environment) reads every frame of the export: every
+    body, its type, position, velocity and the box."""
+    peer = _peer_python()
+    if peer is None:
+        pytest.skip("no LAMMPS peer environment (make peers-venv, or PEER_PYTHON)")
+    from drumsim.analysis import open_run
+
+    assert run_cli("export", contact_run).returncode == 0
+    dump = contact_run / "export" / "trajectory.lammpstrj"
+    with open_run(contact_run) as run:
+        steps = [int(s) for s in run.frame_step]
+        fr = run.read_frames(0, run.n_frames, names=("position", "velocity"))
+        r = subprocess.run([peer[0], "-c", LAMMPS_READ, str(dump), json.dumps(steps)], capture_output=True,
+                           text=True, env=peer[1], timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        got = json.loads(r.stdout.strip().splitlines()[-1])
+        assert len(got) == run.n_frames
+        for k, g in enumerate(got):
+            assert g["n"] == run.bodies.n and g["id"] == list(range(1, run.bodies.n + 1))
+            assert g["type"] == (run.bodies.species + 1).tolist()
+            assert np.allclose(g["x"], fr["position"][k], rtol=1e-8, atol=1e-12)
+            assert np.allclose(g["v"], fr["velocity"][k], rtol=1e-8, atol=1e-9)
+            assert g["lo"][0] < -run.radius and g["hi"][0] > run.radius
+
+
 def test_diff_ignores_provenance_and_names_what_differs(tmp_path, contact_run):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     for d, extra in ((a, []), (b, []), (c, ["--set", "seed=4"])):
