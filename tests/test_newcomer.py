@@ -457,6 +457,16 @@ def test_wheel_carries_the_commit_and_builds_without_licence_warnings(tmp_path):
         z.extractall(site)
     assert info["commit"] == head and info["dirty"] is False
     assert "License-Expression: BSD-3-Clause" in meta and "Classifier: License ::" not in meta
+    # an sdist made from the checkout carries the stamp, and a wheel built from it alone keeps it
+    code_sd = "import sys; from setuptools import build_meta; print(build_meta.build_sdist(sys.argv[1]))"
+    r = subprocess.run([sys.executable, "-c", code_sd, str(tmp_path / "sd")], cwd=clone, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    import tarfile
+
+    with tarfile.open(tmp_path / "sd" / r.stdout.strip().splitlines()[-1]) as tf:
+        top = tf.getnames()[0].split("/")[0]
+        assert json.load(tf.extractfile(f"{top}/drumsim/_build_info.json"))["commit"] == head
     code = "import json; from drumsim.provenance import git_state; print(json.dumps(git_state()))"
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": str(site)})
