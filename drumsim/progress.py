@@ -63,7 +63,7 @@ def stage_label(sim, step=None) -> str:
 
 
 def plan_text(sim) -> str:
-    """The schedule still to run, honestly: settling that ends when the bed is at rest is capped,
+    """The schedule's plan, honestly: settling that ends when the bed is at rest is capped,
     not planned, so the simulated time is "at most" that of the cap."""
     sched = sim.schedule
     parts = []

@@ -98,6 +98,15 @@ def diff_runs(run_a, run_b, rtol=1e-9, atol=0.0, say=print) -> bool:
             say(f"DIFFERS  config {k}: {ca.get(k)!r} vs {cb.get(k)!r}")
     else:
         say("same     config.toml (every resolved key)")
+    from .provenance import run_record
+
+    paths = []
+    for d in (a, b):
+        seg = ((run_record(d) or {}).get("segments") or [{}])[0]
+        paths.append(None if seg.get("parallel") is None else ("parallel" if seg["parallel"] else "one-thread"))
+    if None not in paths and paths[0] != paths[1]:
+        say(f"note     thread path: {paths[0]} vs {paths[1]} kernels (run.json): their force sums differ in "
+            f"round-off, so the trajectories agree within a tolerance (--rtol, --atol), not bit for bit")
     counts = {"same": 0, "close": 0, "DIFFERS": 0}
     try:
         fa = h5py.File(a / "trajectory.h5", "r", locking=False)

@@ -396,6 +396,18 @@ def test_diff_ignores_provenance_and_names_what_differs(tmp_path, contact_run):
     assert r.returncode == 2 and "not a run directory" in r.stderr
 
 
+def test_diff_arrays_same_close_differs():
+    from drumsim.rundiff import _compare_arrays
+
+    a = np.array([1.0, 2.0, np.nan])
+    assert _compare_arrays(a, a.copy(), 1e-9, 0.0)[0] == "same"
+    verdict, detail = _compare_arrays(a, a * (1 + 1e-12), 1e-9, 0.0)
+    assert verdict == "close" and "max |Δ|" in detail
+    assert _compare_arrays(a, a + 1e-3, 1e-9, 0.0)[0] == "DIFFERS"
+    assert _compare_arrays(a, a[:2], 1e-9, 0.0) == ("DIFFERS", "shape (3,) vs (2,)")
+    assert _compare_arrays(np.array([1, 2]), np.array([1, 3]), 1.0, 1.0)[0] == "DIFFERS"   # integers exactly
+
+
 def test_threads_zero_means_all_cores(tmp_path):
     r = run_cli("run", TINY, "-o", tmp_path / "run", "--threads", "0", "--quiet", *TINY_SCHEDULE,
                 env={"NUMBA_NUM_THREADS": "1"})
