@@ -148,6 +148,36 @@ def test_a_compile_is_announced_from_any_install_and_only_then(tmp_path):
     assert second and second[0].startswith("compiling the Numba kernels")
 
 
+def test_a_second_install_of_drumsim_announces_its_compile(tmp_path):
+    """drumsim itself, copied to another path (a second install of the same sources, outside the
+    checkout): it shares the cache folder named after the sources' hash, which holds the checkout's
+    kernels, and must still say that it compiles before the start line. Stopped once it has said so."""
+    import signal
+    import time
+
+    r = run_cli("run", TINY, "-o", tmp_path / "warm", "--threads", "1", "--quiet", *TINY_SCHEDULE)
+    assert r.returncode == 0, r.stderr                     # the checkout's kernels are in the cache
+    site = tmp_path / "site"
+    shutil.copytree(ROOT / "drumsim", site / "drumsim", ignore=shutil.ignore_patterns("__pycache__", "data"))
+    env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_NUM_THREADS": "2"}
+    code = "import sys, drumsim; print(drumsim.__file__, flush=True); from drumsim.cli import main; main()"
+    p = subprocess.Popen([sys.executable, "-c", code, "run", str(TINY), "-o", str(tmp_path / "run"), "--threads", "1"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=tmp_path,
+                         start_new_session=True)
+    lines = []
+    deadline = time.monotonic() + 300
+    try:
+        for line in p.stdout:
+            lines.append(line.rstrip())
+            if line.startswith(("compiling the Numba kernels", "drumsim: ")) or time.monotonic() > deadline:
+                break
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+    assert lines[0].startswith(str(site)), lines[:2]       # the copy, not the checkout
+    assert lines[-1].startswith("compiling the Numba kernels of the squares model"), lines
+
+
 def test_families_are_named_and_other_packages_are_not_announced():
     from drumsim.jitwatch import family_of
 
