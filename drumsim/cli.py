@@ -112,14 +112,19 @@ def _say_written(run_dir, movie):
 
 @main.command()
 @click.argument("run_dir", type=click.Path(file_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["lammps"]), default="lammps",
-              help="lammps: a dump custom of every body per frame (+ a dump local of the contacts), for OVITO")
+@click.option("--format", "fmt", type=click.Choice(["lammps", "gsd"]), default="lammps",
+              help="lammps: a dump custom of every body per frame (+ a dump local of the contacts); "
+                   "gsd: GSD with each body's polygon shape (needs the gsd package). Both for OVITO")
 @click.option("-o", "--output", "out_dir", default=None, help="where to write (default RUN/export)")
 def export(run_dir, fmt, out_dir):
-    """Write a run's trajectory in a format OVITO reads (LAMMPS dump text, units cgs; docs/RUNDIR.md)."""
-    from .io.lammpsdump import write_lammps
+    """Write a run's trajectory in a format OVITO reads: LAMMPS dump text (units cgs) or GSD with
+    polygon shapes (docs/RUNDIR.md, "export/")."""
+    if fmt == "gsd":
+        from .io.gsdfile import write_gsd as write
+    else:
+        from .io.lammpsdump import write_lammps as write
 
-    for path in write_lammps(run_dir, out_dir):
+    for path in write(run_dir, out_dir):
         click.echo(f"wrote {path}")
     return 0
 

@@ -351,6 +351,36 @@ def test_export_lammps_every_body_frame_and_contact(contact_run):
         assert sum(len(s["data"]) for s in local) > 0
 
 
+def test_export_gsd_polygons_read_back_with_gsd(contact_run):
+    """GSD with each body's triangle as its type's polygon, read back with the gsd package itself:
+    every frame, body, shape, orientation and velocity."""
+    gsd_hoomd = pytest.importorskip("gsd.hoomd")
+    from drumsim.analysis import open_run
+
+    r = run_cli("export", contact_run, "--format", "gsd")
+    assert r.returncode == 0, r.stderr
+    path = contact_run / "export" / "trajectory.gsd"
+    assert f"wrote {path}" in r.stdout
+    with open_run(contact_run) as run, gsd_hoomd.open(path) as f:
+        b = run.bodies
+        assert len(f) == run.n_frames
+        fr = run.read_frames(0, run.n_frames, names=("position", "angle", "velocity"))
+        for k, g in enumerate(f):
+            p = g.particles
+            assert g.configuration.step == run.frame_step[k] and g.configuration.dimensions == 2
+            assert g.configuration.box[0] > 2 * run.radius and g.log["time"][0] == pytest.approx(run.frame_time[k])
+            assert p.N == b.n
+            assert np.allclose(p.position[:, :2], fr["position"][k] - run.center, atol=1e-6)
+            assert np.allclose(p.velocity[:, :2], fr["velocity"][k], rtol=1e-6, atol=1e-5)
+            assert np.allclose(2 * np.arctan2(p.orientation[:, 3], p.orientation[:, 0]), fr["angle"][k], atol=1e-6)
+            assert np.array_equal(g.log["particles/grain"], b.grain)
+            assert np.array_equal(g.log["particles/species"], b.species)
+            for i in range(b.n):
+                shape = p.type_shapes[p.typeid[i]]
+                assert shape["type"] == "Polygon" and np.allclose(shape["vertices"], b.vertices[i], atol=1e-12)
+            assert np.allclose(p.mass, b.mass, rtol=1e-6)
+
+
 LAMMPS_READ = textwrap.dedent('''
     import json, sys
     import numpy as np
