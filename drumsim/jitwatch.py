@@ -6,13 +6,14 @@ are in it: a second install of the same sources (a wheel, a fresh clone, a venv 
 the folder (drumsim/__init__.py names it after a hash of the sources) and compiles anyway. Rather
 than guess from the folder, this module listens to Numba's own event ``numba:compile``, which Numba
 fires exactly when it compiles a function (after a cache miss) and never when it loads one from the
-cache: a compile is announced the moment it starts, for every kernel family (the triangle model,
-the disk models, the contact output), from any install, and never when nothing compiles.
+cache: a compile is announced the moment it starts, for every kernel family (the run's grain
+model: squares, disks or compound, and the contact output), from any install, and never when
+nothing compiles.
 
     watch = CompileWatch(say)      # say(text): where the lines go
     with watch:                    # this thread's compiles are announced through say()
         ...                        # build the Simulation, run
-        watch.report()             # "compiled in 74 s", once the compiling is over
+        watch.report()             # "compiled the squares model in 36 s", once it is over
 
 The listener is process-wide (installed once); each thread has at most one active watch, so sweep
 points run in threads announce their own compiles.
@@ -64,7 +65,10 @@ def _install() -> None:
                 if watch is not None and depth == 0:
                     disp = (ev.data or {}).get("dispatcher")
                     fn = getattr(disp, "py_func", None)
-                    watch._started(getattr(fn, "__module__", None), getattr(fn, "__qualname__", "?"))
+                    try:            # saying so must never break the compile it reports
+                        watch._started(getattr(fn, "__module__", None), getattr(fn, "__qualname__", "?"))
+                    except Exception:  # noqa: BLE001
+                        pass
 
             def on_end(self, ev):
                 _local.depth = max(0, getattr(_local, "depth", 1) - 1)
