@@ -43,7 +43,8 @@ class Model:
     ``wall`` (what the ring is made of, in words); ``contacts``: the per-contact output
     ``contacts(sim) -> {"bodies", "force", "point"}`` computed with the model's own force kernel
     (drumsim/io/contacts.py writes it), None where the model has none (``output.contacts`` is
-    then refused); ``description``: one line for people.
+    then refused); ``description``: one line for people; ``compile_seconds``: about how long a cold
+    compile of its kernels takes (the compile announcement's estimate, drumsim/jitwatch.py).
     """
 
     name: str
@@ -58,6 +59,7 @@ class Model:
     wall: str = ""
     contacts: Callable | None = None
     description: str = ""
+    compile_seconds: int = 60
 
 
 @dataclass

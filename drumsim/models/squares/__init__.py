@@ -14,4 +14,5 @@ SQUARES = Model(name="squares", build=build.build, stepper=SquaresStepper,
                 density_parts=stability.DENSITY_PARTS, bodies_per_grain=build.TRIANGLES_PER_GRAIN,
                 wall="two-triangle elements on a ring, the outer triangle driven (paper Fig. 3)",
                 contacts=state_contacts,
-                description="the paper's grains: squares of 4 triangles joined by damped beams")
+                description="the paper's grains: squares of 4 triangles joined by damped beams",
+                compile_seconds=45)
