@@ -197,7 +197,7 @@ def test_every_family_is_announced_also_inside_a_burst_of_another(monkeypatch):
 
     lines = []
     w = jitwatch.CompileWatch(lines.append, model="squares")
-    w._started("drumsim.forces.beams", "link_force")
+    w._started("drumsim.models.squares.beams", "link_force")
     w._ended()
     w.report()
     assert len(lines) == 2 and "the squares model" in lines[0] and lines[1].startswith("compiled the squares")
@@ -206,14 +206,14 @@ def test_every_family_is_announced_also_inside_a_burst_of_another(monkeypatch):
     assert len(lines) == 2
     w._started("drumsim.neighbors", "build_pairs")
     w._ended()
-    w._started("drumsim.io.contacts", "_pair_contacts")   # a new family inside the same burst
+    w._started("drumsim.models.squares.contact_output", "_contacts")   # a new family inside the same burst
     assert len(lines) == 3 and lines[2].startswith("compiling the Numba kernels of the contact output")
     w._ended()
     w.report()
     assert lines[-1].startswith("compiled the contact output")
     monkeypatch.setattr(jitwatch, "AGAIN_REPORTED", 0.05)
     n = len(lines)
-    w._started("drumsim.io.contacts", "other")              # more of an announced family, and long
+    w._started("drumsim.models.squares.contact_output", "other")              # more of an announced family, and long
     time.sleep(0.3)
     assert lines[n].startswith("compiling more Numba kernels of the contact output")
     w._ended()
@@ -237,7 +237,7 @@ def test_the_run_announces_through_the_reporter_into_console_and_log(tmp_path, m
         from drumsim import jitwatch
 
         w = jitwatch._local.watch
-        w._started("drumsim.forces.beams", "link_force")
+        w._started("drumsim.models.squares.beams", "link_force")
         w._ended()
         return real_run(*args, **kwargs)
 
