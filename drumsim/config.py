@@ -53,8 +53,18 @@ DT_SAFETY = 0.6
 MAX_STAGES = 10_000
 MAX_DT = 1e-2              # s: no granular contact resolves at a coarser step
 MAX_LIST = 64              # values of a list key (analysis.flow_windows)
+# the keys of the frictional contact law (each 0 under contact.law = "paper")
+FRICTIONAL_KEYS = ("contact.damping", "contact.friction", "contact.tangential_stiffness", "contact.tangential_damping")
+
 # sections that describe what is measured, not what is run: outside the config hash (Config.run_toml)
 ANALYSIS_SECTIONS = ("analysis",)
+
+def _contact_laws() -> tuple:
+    """The contact laws the grain models declare (``Model.contact_laws``), read when asked."""
+    from .models import contact_laws
+
+    return contact_laws()
+
 
 SCHEMA: dict[str, Any] = {
     "seed": Key(1, "int", lo=0, unit="-", doc="seed of the generator for sizes and placement"),
@@ -96,6 +106,17 @@ SCHEMA: dict[str, Any] = {
     "contact": {
         "Y": Key(2e7, "float", positive=True, unit="g cm-1 s-2",
                  doc="triangle repulsion per overlap area (paper Eq. 20)"),
+        "law": Key("paper", "str", choices=_contact_laws, unit="-",
+                   doc="triangle contact law: \"paper\" (Eq. 20, conservative) or \"frictional\" (Eq. 20 with "
+                       "the four keys below; docs/MODEL.md §4b)"),
+        "damping": Key(0.0, "float", lo=0.0, hi=1e12, unit="g cm-1 s-1",
+                       doc="normal damping γ_n: F_n = Y·Q + γ_n·dQ/dt, never attracting (law = \"frictional\")"),
+        "friction": Key(0.0, "float", lo=0.0, hi=100.0, unit="1",
+                        doc="Coulomb μ of the triangles: |F_t| ≤ μ·F_n (law = \"frictional\")"),
+        "tangential_stiffness": Key(0.0, "float", lo=0.0, hi=1e15, unit="g s-2",
+                                    doc="k_t of the tangential spring, per contact (law = \"frictional\")"),
+        "tangential_damping": Key(0.0, "float", lo=0.0, hi=1e12, unit="g s-1",
+                                  doc="γ_t: F_t = −k_t·ξ − γ_t·v_t before the Coulomb limit (law = \"frictional\")"),
     },
     "disks": {
         "Y": Key(2e7, "float", lo=0.0, unit="g cm-0.5 s-2", doc="Hertz constant, F = Y·ξ^1.5 (disks, compound)"),
@@ -400,6 +421,20 @@ def _cross_checks(c: dict[str, Any]):
             raise InputError(f"config key 'output.contacts' = true: per-contact output exists for grains.shape = "
                              f"{' | '.join(repr(n) for n in with_contacts())}, not {c['grains.shape']!r}; "
                              f"set output.contacts = false")
+    if c["contact.law"] != "paper" or any(c[k] for k in FRICTIONAL_KEYS):
+        from .models import get   # the model declares its contact laws
+
+        laws = get(c["grains.shape"]).contact_laws
+        if c["contact.law"] not in laws:
+            raise InputError(f"config key 'contact.law' = {c['contact.law']!r}: grains.shape = {c['grains.shape']!r} "
+                             f"has the laws {' | '.join(repr(x) for x in laws)}")
+        if c["contact.law"] == "paper":
+            k = next(k for k in FRICTIONAL_KEYS if c[k])
+            raise InputError(f"config key '{k}' = {c[k]:g}: the paper's contact law has no damping or friction; "
+                             f"set contact.law = \"frictional\" (or {k} = 0)")
+        if c["contact.friction"] > 0 and c["contact.tangential_stiffness"] == 0 and c["contact.tangential_damping"] == 0:
+            raise InputError(f"config key 'contact.friction' = {c['contact.friction']:g}: friction needs a tangential "
+                             f"force; set contact.tangential_stiffness (k_t) or contact.tangential_damping > 0")
     lo, hi, d = c["schedule.omega_min"], c["schedule.omega_max"], c["schedule.omega_step"]
     if (hi - lo) / d + 1 > MAX_STAGES:
         raise InputError(f"config key 'schedule.omega_step' = {d:g}: (omega_max − omega_min)/omega_step = "

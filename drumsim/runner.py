@@ -160,9 +160,7 @@ class Run:
                  "seed": int(self.cfg["seed"]), "done": bool(done), "drumsim_version": __version__,
                  "settle_steps": -1 if sim.settle_steps is None else int(sim.settle_steps),
                  "rng_state": json.dumps(sim.rng.bit_generator.state), "reason": reason}
-        write_checkpoint(path, sim.checkpoint_arrays(), attrs,
-                         units={"gear": "cm, rad (scaled derivatives dt^k/k! d^k/dt^k)",
-                                "clock": "rad", "nl_ref": "cm", "nl_int": "1"})
+        write_checkpoint(path, sim.checkpoint_arrays(), attrs, units=sim.checkpoint_units())
 
     def _flush_warnings(self):
         while self.sim.warnings:

@@ -377,6 +377,10 @@ class Simulation:
         return BedStrain().compute(self.gear[0, :, :2], sc.link_ij, sc.link_par[:, 5], sc.grain)
 
     # ---------------------------------------------------------------- checkpoint support
+    def checkpoint_units(self) -> dict:
+        """The unit (CGS) of each array of ``checkpoint_arrays``, for the file's attributes."""
+        return self.stepper.checkpoint_units()
+
     def checkpoint_arrays(self) -> dict:
         """The arrays a checkpoint stores (live views, not copies): gear [6, N, 3] (cm, rad; the
         Gear stack of scaled derivatives dt^k/k! d^k/dt^k), clock [2] (rad), nl_ref [N, 2] cm and

@@ -62,3 +62,11 @@ def get(shape: str):
 def with_contacts() -> tuple[str, ...]:
     """The models that declare per-contact output (``Model.contacts``)."""
     return tuple(n for n in names() if get(n).contacts is not None)
+
+
+def contact_laws() -> tuple[str, ...]:
+    """The contact laws some model declares (``Model.contact_laws``), in registry order."""
+    out: list[str] = []
+    for n in names():
+        out += [law for law in get(n).contact_laws if law not in out]
+    return tuple(out)

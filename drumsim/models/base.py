@@ -43,7 +43,8 @@ class Model:
     ``wall`` (what the ring is made of, in words); ``contacts``: the per-contact output
     ``contacts(sim) -> {"bodies", "force", "point"}`` computed with the model's own force kernel
     (drumsim/io/contacts.py writes it), None where the model has none (``output.contacts`` is
-    then refused); ``description``: one line for people.
+    then refused); ``contact_laws``: the values of ``contact.law`` it has (its own law, the
+    paper's, is "paper"); ``description``: one line for people.
     """
 
     name: str
@@ -57,6 +58,7 @@ class Model:
     bodies_per_grain: int = 1
     wall: str = ""
     contacts: Callable | None = None
+    contact_laws: tuple = ("paper",)
     description: str = ""
 
 
@@ -304,6 +306,11 @@ class Stepper:
         return float(np.sqrt(vx * vx + vy * vy).max()) / self.dt if gm.size else 0.0
 
     # ---------------------------------------------------------------- checkpoints
+    def checkpoint_units(self) -> dict:
+        """The unit (CGS) of each array of ``checkpoint_arrays``."""
+        return {"gear": "cm, rad (scaled derivatives dt^k/k! d^k/dt^k)", "clock": "rad", "nl_ref": "cm",
+                "nl_int": "1"}
+
     def checkpoint_arrays(self) -> dict:
         """The arrays a checkpoint stores: Gear stack, ring clock, the pair list's build positions
         and counters (the list itself is rebuilt from them on restore)."""

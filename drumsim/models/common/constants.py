@@ -20,7 +20,16 @@ P_DISK_GN = 10    # disks: normal damping γ_n (1/s)
 P_DISK_GS = 11    # disks: shear damping γ_s (1/s)
 P_DISK_MU = 12    # disks: Coulomb μ
 P_DRAG = 13       # settling drag, × m·v/δt (0 when off)
-NPRM = 16
+P_LAW = 14        # triangle contact law: CONTACT_PAPER or CONTACT_FRICTIONAL
+P_CDAMP = 15      # triangle contacts: normal damping γ_n on the overlap rate (g/(cm·s))
+P_MU = 16         # triangle contacts: Coulomb μ
+P_KT = 17         # triangle contacts: tangential stiffness k_t (g/s²)
+P_GT = 18         # triangle contacts: tangential damping γ_t (g/s)
+NPRM = 20
+
+# triangle contact laws (prm[P_LAW]; models/squares/contact.py, friction.py)
+CONTACT_PAPER = 0
+CONTACT_FRICTIONAL = 1
 
 # link kinds (link_par[:, 0])
 LINK_BEAM_PAPER = 0

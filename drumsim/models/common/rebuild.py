@@ -6,29 +6,22 @@ from ...neighbors import build_body_index, build_pairs
 from .constants import P_CELL, P_LO, P_SKIN, STATUS_OK, STATUS_OVERFLOW
 
 
-@njit(cache=True)
-def maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                  cell_start, cell_next, cell_tmp, force_build, with_index):
-    """Rebuild the pair list from the current positions when a body has moved more than skin/2
-    since the last build (or when ``force_build``); the CSR body index only ``with_index``.
-
-    gear [6, N, 3]; rb [N] bounding radius (cm); grain [N]; prm [NPRM] (P_SKIN, P_LO, P_CELL);
-    pairs [K, 2], body_start [N+1], body_entries [2K]; nl_ref [N, 2] positions at the last build
-    (cm); nl_int [4] = npairs, cells per side, rebuilds, overflow count; cell_* scratch.
-    Returns STATUS_OK, or STATUS_OVERFLOW when more than K pairs were found (nl_int[3] says how many).
-    """
-    n = gear.shape[1]
+@njit(cache=True, inline="always")
+def _moved(gear, nl_ref, prm):
+    """True when a body has moved more than skin/2 since the list's last build."""
     half = 0.5 * prm[P_SKIN]
-    need = force_build
-    if not need:
-        for i in range(n):
-            dx = gear[0, i, 0] - nl_ref[i, 0]
-            dy = gear[0, i, 1] - nl_ref[i, 1]
-            if dx * dx + dy * dy > half * half:
-                need = True
-                break
-    if not need:
-        return STATUS_OK
+    for i in range(gear.shape[1]):
+        dx = gear[0, i, 0] - nl_ref[i, 0]
+        dy = gear[0, i, 1] - nl_ref[i, 1]
+        if dx * dx + dy * dy > half * half:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+             cell_start, cell_next, cell_tmp, with_index):
+    n = gear.shape[1]
     for i in range(n):
         nl_ref[i, 0] = gear[0, i, 0]
         nl_ref[i, 1] = gear[0, i, 1]
@@ -43,3 +36,57 @@ def maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref,
     if with_index:
         build_body_index(pairs, count, n, body_start, body_entries)
     return STATUS_OK
+
+
+@njit(cache=True)
+def maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                  cell_start, cell_next, cell_tmp, force_build, with_index):
+    """Rebuild the pair list from the current positions when a body has moved more than skin/2
+    since the last build (or when ``force_build``); the CSR body index only ``with_index``.
+
+    gear [6, N, 3]; rb [N] bounding radius (cm); grain [N]; prm [NPRM] (P_SKIN, P_LO, P_CELL);
+    pairs [K, 2], body_start [N+1], body_entries [2K]; nl_ref [N, 2] positions at the last build
+    (cm); nl_int [4] = npairs, cells per side, rebuilds, overflow count; cell_* scratch.
+    Returns STATUS_OK, or STATUS_OVERFLOW when more than K pairs were found (nl_int[3] says how many).
+    """
+    if not (force_build or _moved(gear, nl_ref, prm)):
+        return STATUS_OK
+    return _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                    cell_start, cell_next, cell_tmp, with_index)
+
+
+@njit(cache=True)
+def carry_history(old_pairs, n_old, old_hist, pairs, n, hist):
+    """Per-pair history [K, H] from one pair list to another, both sorted by (i, j): a pair in both
+    keeps its rows, a new pair starts at 0 (a pair that left the list is not in contact: its
+    triangles are more than the skin apart). One merge pass, O(n_old + n)."""
+    k = 0
+    for j in range(n):
+        a = pairs[j, 0]
+        b = pairs[j, 1]
+        while k < n_old and (old_pairs[k, 0] < a or (old_pairs[k, 0] == a and old_pairs[k, 1] < b)):
+            k += 1
+        found = k < n_old and old_pairs[k, 0] == a and old_pairs[k, 1] == b
+        for c in range(hist.shape[1]):
+            hist[j, c] = old_hist[k, c] if found else 0.0
+
+
+@njit(cache=True)
+def maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                          cell_start, cell_next, cell_tmp, force_build, with_index, hist, pairs_old, hist_old):
+    """``maybe_rebuild`` for a list that carries per-pair history hist [K, H] (a tangential spring's
+    displacement): on a rebuild the old list and its history go to pairs_old, hist_old [K, …]
+    scratch and come back through ``carry_history``."""
+    if not (force_build or _moved(gear, nl_ref, prm)):
+        return STATUS_OK
+    n_old = nl_int[0]
+    for k in range(n_old):
+        pairs_old[k, 0] = pairs[k, 0]
+        pairs_old[k, 1] = pairs[k, 1]
+        for c in range(hist.shape[1]):
+            hist_old[k, c] = hist[k, c]
+    st = _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                  cell_start, cell_next, cell_tmp, with_index)
+    if st == STATUS_OK:
+        carry_history(pairs_old, n_old, hist_old, pairs, nl_int[0], hist)
+    return st

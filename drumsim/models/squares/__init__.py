@@ -6,6 +6,7 @@ per-contact output."""
 from ..base import Model
 from . import build, stability
 from .contact_output import state_contacts
+from .laws import LAWS
 from .step import SquaresStepper
 
 SQUARES = Model(name="squares", build=build.build, stepper=SquaresStepper,
@@ -13,5 +14,5 @@ SQUARES = Model(name="squares", build=build.build, stepper=SquaresStepper,
                 wall_geometry=build.wall_geometry, self_weight_strain=stability.self_weight_strain,
                 density_parts=stability.DENSITY_PARTS, bodies_per_grain=build.TRIANGLES_PER_GRAIN,
                 wall="two-triangle elements on a ring, the outer triangle driven (paper Fig. 3)",
-                contacts=state_contacts,
+                contacts=state_contacts, contact_laws=tuple(LAWS),
                 description="the paper's grains: squares of 4 triangles joined by damped beams")

@@ -45,12 +45,14 @@ from numba import njit, prange
 
 from ...integrate import correct, correct_body, predict, predict_parallel
 from ...simd_math import sincos
-from ..common.constants import P_DRAG, P_DT, P_GX, P_GY, P_OMEGA, P_Y, STATUS_OK
+from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU,
+                                P_OMEGA, P_Y, STATUS_OK)
 from ..common.drive import drive_all
 from ..common.gather import gather_parallel
-from ..common.rebuild import maybe_rebuild
+from ..common.rebuild import maybe_rebuild, maybe_rebuild_history
 from .beams import LINK_OUT_ROWS, link_forces_soa
 from .contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
+from .friction import frictional_forces_soa
 
 # the parallel step's force lanes (advance_parallel), each with its own buffer and scratch slot:
 # the sums depend on this number, not on the thread count
@@ -222,6 +224,89 @@ def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force, branch
         force[b, 2] += R[3 * C + i]
 
 
+@njit(cache=True, inline="always")
+def _gather_motion(X, m, pairs, cand, gear, inv_dt, hist):
+    """Rows 17–22 of the frictional block (friction.frictional_forces_soa) for its columns 0..m−1:
+    v_b − v_a (cm/s), the spins ω_a, ω_b (rad/s) and the pair's stored history ξ (cm)."""
+    C = SOA_STRIDE
+    for i in range(m):
+        k = cand[i]
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
+        X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
+        X[19 * C + i] = gear[1, a, 2] * inv_dt
+        X[20 * C + i] = gear[1, b, 2] * inv_dt
+        X[21 * C + i] = hist[k, 0]
+        X[22 * C + i] = hist[k, 1]
+
+
+@njit(cache=True, inline="always")
+def _pair_chunk_frictional(pairs, lo, hi, gear, wv, box, size, prm, inv_dt, cand, X, R, force, branchy, hist):
+    """``_pair_chunk`` under the frictional law (contact.law = "frictional"): the same gather, the
+    bodies' velocities and the pairs' history added to the block, friction.frictional_forces_soa,
+    and the new history written back (0 for the listed pairs whose boxes do not meet). A chunk owns
+    its pairs' rows of hist [K, 2], so the parallel lanes never share one."""
+    C = SOA_STRIDE
+    if branchy:
+        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X)
+    else:
+        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
+    _gather_motion(X, m, pairs, cand, gear, inv_dt, hist)
+    for k in range(lo, hi):
+        hist[k, 0] = 0.0
+        hist[k, 1] = 0.0
+    frictional_forces_soa(m, X, prm[P_Y], prm[P_CDAMP], prm[P_MU], prm[P_KT], prm[P_GT], prm[P_DT], R)
+    for i in range(m):
+        k = cand[i]
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        fbx = R[i]
+        fby = R[C + i]
+        force[a, 0] -= fbx
+        force[a, 1] -= fby
+        force[a, 2] += R[2 * C + i]
+        force[b, 0] += fbx
+        force[b, 1] += fby
+        force[b, 2] += R[3 * C + i]
+        hist[k, 0] = R[7 * C + i]
+        hist[k, 1] = R[8 * C + i]
+
+
+@njit(cache=True)
+def pairs_scatter_frictional(pairs, npairs, gear, wv, box, size, prm, cand, X, R, force, hist):
+    """``pairs_scatter`` under the frictional law; updates hist [K, 2] (one step's worth)."""
+    branchy = npairs <= PREDICTABLE_PAIRS
+    inv_dt = 1.0 / prm[P_DT]
+    for lo in range(0, npairs, SOA_CHUNK):
+        _pair_chunk_frictional(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, prm, inv_dt,
+                               cand[0], X[0], R[0], force, branchy, hist)
+
+
+@njit(cache=True, parallel=True)
+def pairs_rows_frictional_parallel(pairs, npairs, gear, wv, box, size, prm, cand, X, R, pair_out, hist):
+    """``pairs_rows_parallel`` under the frictional law, reading hist [K, 2] (the stored history of
+    this list's pairs) and changing nothing: the evaluation of the API and the observables."""
+    nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
+    nslots = X.shape[0]
+    inv_dt = 1.0 / prm[P_DT]
+    for t in prange(nslots):
+        for c in range(t, nchunks, nslots):
+            lo = c * SOA_CHUNK
+            hi = min(lo + SOA_CHUNK, npairs)
+            m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand[t], X[t])
+            _gather_motion(X[t], m, pairs, cand[t], gear, inv_dt, hist)
+            frictional_forces_soa(m, X[t], prm[P_Y], prm[P_CDAMP], prm[P_MU], prm[P_KT], prm[P_GT], prm[P_DT],
+                                  R[t])
+            for k in range(lo, hi):
+                for col in range(OUT_ROWS):
+                    pair_out[k, col] = 0.0
+            for i in range(m):
+                k = cand[t, i]
+                for col in range(OUT_ROWS):
+                    pair_out[k, col] = R[t, col * SOA_STRIDE + i]
+
+
 @njit(cache=True)
 def pairs_scatter(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
     """Contact forces of the listed pairs added into force [N, 3], in pair order. Works through
@@ -331,14 +416,16 @@ def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
 
 @njit(cache=True, parallel=True)
 def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
-                          lX, lR, lane_force):
+                          lX, lR, lane_force, prm, hist):
     """The parallel step's force region: the pair chunks and link blocks dealt to LANES lanes (chunk c to lane
     c mod LANES), each adding into its own force buffer lane_force [LANES, N, 3] with its own
     scratch slot. Which lane adds what depends on LANES alone, not on the number of threads, so
-    the sums (and a resumed run) are the same on any thread count."""
+    the sums (and a resumed run) are the same on any thread count. Under the frictional law
+    (prm[P_LAW]) each chunk updates its pairs' rows of hist [K, 2]."""
     nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
     nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
     branchy = npairs <= PREDICTABLE_PAIRS
+    paper = prm[P_LAW] == CONTACT_PAPER
     for lane in prange(LANES):
         f = lane_force[lane]
         for i in range(f.shape[0]):
@@ -347,8 +434,12 @@ def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, l
             f[i, 2] = 0.0
         for c in range(lane, nchunks, LANES):
             lo = c * SOA_CHUNK
-            _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[lane], pX[lane],
-                        pR[lane], f, branchy)
+            if paper:
+                _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[lane], pX[lane],
+                            pR[lane], f, branchy)
+            else:
+                _pair_chunk_frictional(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, prm, inv_dt,
+                                       cand[lane], pX[lane], pR[lane], f, branchy, hist)
         for c in range(lane, nblocks, LANES):
             _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
 
@@ -369,22 +460,33 @@ def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half
 def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
                    driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                    pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                   wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef):
-    """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small)."""
+                   wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef,
+                   hist, pairs_old, hist_old):
+    """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small).
+    Under the frictional law (prm[P_LAW]) hist [K, 2] holds the listed pairs' tangential
+    displacement, carried across rebuilds with the scratch pairs_old [K, 2], hist_old [K, 2]."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
+    paper = prm[P_LAW] == CONTACT_PAPER
     for _ in range(nsteps):
         predict(gear)
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
-        st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                           cell_start, cell_next, cell_tmp, False, False)
+        if paper:
+            st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                               cell_start, cell_next, cell_tmp, False, False)
+        else:
+            st = maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                                       cell_start, cell_next, cell_tmp, False, False, hist, pairs_old, hist_old)
         if st != STATUS_OK:
             return st
         frames(gear, verts, wv, box, mass, prm, force, trig)
-        pairs_scatter(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, force)
+        if paper:
+            pairs_scatter(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, force)
+        else:
+            pairs_scatter_frictional(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
         links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
         correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return STATUS_OK
@@ -394,29 +496,35 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
 def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
                      driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
-                     wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm, clock, coef):
+                     wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm, clock, coef,
+                     hist, pairs_old, hist_old):
     """Same as advance_serial over Numba's threads, in four parallel regions per step: predict,
     frames, the force lanes (pairs and links), and the sum of the lanes with the corrector. (One
     region per kernel: Numba has no barrier inside one, and the per-body kernels only vectorise as
     loops over all bodies from index 0; blocks of them ran slower.) The ring drive and the
     pair-list rebuild run on one thread between them. lane_force [LANES, N, 3] scratch; cand, pX,
     pR, lX, lR need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial
-    sums)."""
+    sums). hist, pairs_old, hist_old as in advance_serial."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
+    paper = prm[P_LAW] == CONTACT_PAPER
     for _ in range(nsteps):
         predict_parallel(gear)
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
-        st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                           cell_start, cell_next, cell_tmp, False, False)
+        if paper:
+            st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                               cell_start, cell_next, cell_tmp, False, False)
+        else:
+            st = maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                                       cell_start, cell_next, cell_tmp, False, False, hist, pairs_old, hist_old)
         if st != STATUS_OK:
             return st
         frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
         forces_lanes_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, link_ij, link_blk,
-                              inv_dt, lX, lR, lane_force)
+                              inv_dt, lX, lR, lane_force, prm, hist)
         reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef)
     return STATUS_OK
 
@@ -425,17 +533,21 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
 def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_blk, link_start,
                     link_entries, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
                     cell_next, cell_tmp, wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm,
-                    force_build):
+                    force_build, hist):
     """Forces and torques on every body at the current state; fills ``force`` [N, 3], ``pair_out``
     [K, 7] (all columns) and ``link_out``. The pair list is rebuilt if ``force_build`` or if a body
-    moved more than skin/2 since this list's last build."""
+    moved more than skin/2 since this list's last build. Under the frictional law hist [K, 2] is
+    this list's pairs' stored history (read, not changed)."""
     st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
                        cell_start, cell_next, cell_tmp, force_build, True)
     if st != STATUS_OK:
         return st
     inv_dt = 1.0 / prm[P_DT]
     frames(gear, verts, wv, box, mass, prm, force, trig)
-    pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
+    if prm[P_LAW] == CONTACT_PAPER:
+        pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
+    else:
+        pairs_rows_frictional_parallel(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, pair_out, hist)
     links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
     gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
     return STATUS_OK

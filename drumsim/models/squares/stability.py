@@ -5,9 +5,14 @@ The check is exact for the linearised beams: the smallest grain (4 triangles and
 degrees of freedom) and a wall element's free triangle on its driven partner (3 degrees of freedom)
 are linearised about rest (stiffness K and damping C by central differences of the beam kernel), and
 the Gear map of M q̈ = −K q − C q̇ (drumsim/numerics.py) decides. Damping matters: at low density the
-damping rate, not ω, is what breaks the scheme. The contacts carry no damping; for them the undamped
-limit ω_c·δt ≤ ``time.stability_limit`` applies, ω_c = √(Y·P/m_eff) for a face contact of two of the
-smallest triangles (the overlap area grows by P per cm of approach).
+damping rate, not ω, is what breaks the scheme. The paper's contacts carry no damping; for them the
+undamped limit ω_c·δt ≤ ``time.stability_limit`` applies, ω_c = √(Y·P/m_eff) for a face contact of
+two of the smallest triangles (the overlap area grows by P per cm of approach). Under the frictional
+law (friction.py) the contact is a damped mode too: normal rate Γ_n = γ_n·P/m_eff (the front is P
+long), and the tangential spring a mode of its own, ω_t = √(k_t/m_t), Γ_t = γ_t/m_t, with m_t the
+pair's effective mass for a force at the contact point, which the spins lower:
+1/m_t = 2·(1/m + r²/J) at the triangle's bounding radius r. Each such mode takes the smaller of the
+undamped limit and the damped Gear map's (``numerics.gear_dt_max_1dof``), as the beams do.
 """
 
 from __future__ import annotations
@@ -19,11 +24,11 @@ import numpy as np
 from ..common.constants import SPECIES_WALL_FREE
 from .beams import link_force
 from ...geometry import segment_depth, triangle_inertia
-from ...numerics import largest_stable_dt, omega_max
+from ...numerics import gear_dt_max_1dof, largest_stable_dt, omega_max
 from .build import beam_parameters, bed_radius, square_triangles
 
 # parts of the check that a heavier grain relieves (the refusal message says so)
-DENSITY_PARTS = frozenset({"grain beams", "contact", "wall element"})
+DENSITY_PARTS = frozenset({"grain beams", "contact", "contact tangential", "wall element"})
 
 
 def link_jacobian(bodies_pos, mass, inertia, links, pars, free):
@@ -101,8 +106,20 @@ def stability_parts(cfg, sc) -> dict:
     pos, mass, inertia, links, pars = reference_grain(cfg, P)
     K, C, M = link_jacobian(pos, mass, inertia, links, pars, [0, 1, 2, 3])
     out["grain beams"] = (omega_max(K, M), largest_stable_dt(K, C, M, c0, dt))
-    w_contact = math.sqrt(cfg["contact.Y"] * P / (0.5 * mass[0]))
-    out["contact"] = (w_contact, cfg["time.stability_limit"] / w_contact)
+    m_eff = 0.5 * mass[0]
+    w_contact = math.sqrt(cfg["contact.Y"] * P / m_eff)
+    limit = cfg["time.stability_limit"]
+    out["contact"] = (w_contact, limit / w_contact)
+    if cfg["contact.damping"] > 0:
+        rate = cfg["contact.damping"] * P / m_eff
+        out["contact"] = (w_contact, min(limit / w_contact, gear_dt_max_1dof(w_contact ** 2, rate, c0)))
+    kt, gt = cfg["contact.tangential_stiffness"], cfg["contact.tangential_damping"]
+    if kt > 0 or gt > 0:
+        r = float(np.sqrt((square_triangles(P)[0][0] ** 2).sum(axis=1)).max())
+        m_t = 0.5 / (1.0 / mass[0] + r * r / inertia[0])
+        w_t = math.sqrt(kt / m_t)
+        dt_t = gear_dt_max_1dof(w_t ** 2, gt / m_t, c0)
+        out["contact tangential"] = (w_t, min(limit / w_t, dt_t) if w_t > 0 else dt_t)
     wall_free = np.nonzero(sc.species == SPECIES_WALL_FREE)[0]
     if len(wall_free):
         bodies = [int(wall_free[0])]
