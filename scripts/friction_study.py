@@ -80,7 +80,7 @@ def restitution(damping: float, speed: float = 10.0, P: float = 0.15, friction: 
         touched |= nc > 0
         if touched and nc == 0:
             break
-    return (com_v(1) - com_v(0)) / -speed
+    return (com_v(1) - com_v(0)) / speed
 
 
 def find_damping(e_target: float) -> float:

@@ -357,9 +357,9 @@ def test_cli_kill9_and_resume_is_bitwise_with_friction(tmp_path, monkeypatch):
     from conftest import TINY_SCHEDULE, set_args
 
     setting = set_args({**TINY_SCHEDULE, "schedule.stage_time": 0.06, **FRIC})
-    monkeypatch.setitem(R.SCHEDULE, 1, (setting, 10000, 3000))
+    monkeypatch.setitem(R.SCHEDULE, 1, (setting, 11000, 3000))
     a = R.straight(tmp_path, 1)
     b, stopped = R.interrupted(tmp_path, 1, R.signal.SIGKILL, min_step=4000)
-    R.compare_runs(a, b, 10000)
+    R.compare_runs(a, b, 11000)
     ck, _ = R.read_checkpoint(b)
     assert "contact_history" in ck and np.abs(ck["contact_history"]).max() > 0
