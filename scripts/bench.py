@@ -8,6 +8,9 @@ Cases (``--cases``; each at Ω = 0.5 1/s, grains of P uniform in [0.1, 0.2] cm):
     n250       250 grains, D = 4.62 cm  } the default grains (4 g/cm², δt = "auto" = 6.4e-6 s),
     n1000      1,000 grains, D = 9.25 cm } D grown with √N so that the fill stays 0.5, the wall
     n2000      2,000 grains, D = 13.1 cm } ring grown with D; settled until at rest, then 0.2 s turning
+    friction   n250 under the frictional contact law (contact.law = "frictional": μ = 0.5, γ_n for
+               e ≈ 0.5, k_t = 8.6e5 g/s², γ_t = 10 g/s; configs/sweeps/friction-ablation.toml) at the
+               n250 δt: against the LAMMPS rounded polygons, which have friction, and against n250
     disks      250 disks, D = 4 cm, δt = 2e-5 s (configs/compare/disks.toml), against LAMMPS disks
     compound   250 compound grains, the same drum and δt, against LAMMPS disks
 
@@ -24,7 +27,7 @@ the best and the median round, and the BENCH lines (docs/CLI.md "BENCH lines", d
 steps/s, triangle- (or particle-) steps/s and ns per triangle-step (bodies of the grains only, as the
 peers count).
 
-    python scripts/bench.py [--cases legacy n250 n1000 n2000 disks compound] [--rounds 3]
+    python scripts/bench.py [--cases legacy n250 friction n1000 n2000 disks compound] [--rounds 3]
                             [--threads 1 2] [--steps-scale 1.0] [--no-peer]
 
 The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
@@ -69,6 +72,10 @@ CASES = {
                          "schedule.settle_time": 0.3, "schedule.settle_speed": 0.0,
                          "run.max_bed_strain": 1.0}),
     "n250": dict(shape="squares", config="paper.toml", steps=20000, peer="squares", over={**_TURN, **_grown(250)}),
+    "friction": dict(shape="squares", config="paper.toml", steps=20000, peer="squares",
+                     over={**_TURN, **_grown(250), "contact.law": "frictional", "contact.friction": 0.5,
+                           "contact.damping": 1055.0, "contact.tangential_stiffness": 8.6e5,
+                           "contact.tangential_damping": 10.0, "time.dt": 6.4e-6}),
     "n1000": dict(shape="squares", config="paper.toml", steps=5000, peer="squares", over={**_TURN, **_grown(1000)}),
     "n2000": dict(shape="squares", config="paper.toml", steps=2500, peer="squares", over={**_TURN, **_grown(2000)}),
     "disks": dict(shape="disks", config="compare/disks.toml", steps=20000, peer="disks",
@@ -212,7 +219,7 @@ def run_peer(name: str, steps: int) -> dict | None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", nargs="+", default=["legacy", "n250", "n1000", "n2000", "disks", "compound"],
+    ap.add_argument("--cases", nargs="+", default=["legacy", "n250", "friction", "n1000", "n2000", "disks", "compound"],
                     choices=list(CASES))
     ap.add_argument("--rounds", type=int, default=3,
                     help="rounds; each times every thread count of a case and then its peer once")
