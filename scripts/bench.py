@@ -109,7 +109,7 @@ def case_simulation(name: str, threads: int = 1):
     if path.exists():
         try:
             z = np.load(path)
-            sim.restore({k: z[k] for k in ("gear", "clock", "nl_ref", "nl_int")}, int(z["step"]),
+            sim.restore({k: z[k] for k in z.files if k not in ("step", "settle_steps")}, int(z["step"]),
                         int(z["settle_steps"]))
             return sim, 0.0
         except Exception as exc:   # a cache file cut short or from another scenario: make it again
