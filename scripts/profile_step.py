@@ -149,7 +149,7 @@ def main():
                              st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
              timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand, b.pX, b.pR,
-                   st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, reps=reps)),
+                   st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, st.prm, b.hist, reps=reps)),
             ("sum lanes, correct", timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
                                          st.inv_inertia, half_dt2, st.coef, reps=reps)),
         ]

@@ -137,7 +137,8 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
                 st.driven, st.drive_ref, st.link_ij, st.link_blk, st.link_start, st.link_entries, pairs,
                 b.body_start.copy(), b.body_entries.copy(), nl_ref, nl_int, st.cell_start.copy(), b.cell_next.copy(),
                 b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
-                b.pR, st.lX, st.lR, np.zeros_like(st.lane_force), force, st.prm, clock, st.coef)
+                b.pR, st.lX, st.lR, np.zeros_like(st.lane_force), force, st.prm, clock, st.coef, b.hist,
+                st.pairs_old, st.hist_old)
         else:
             status = advance_parallel_old(
                 1, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.driven,
@@ -225,9 +226,10 @@ def _one_path_steps(st, parallel, nsteps, threads):
             b.cell_next.copy(), b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box),
             np.zeros_like(st.trig), b.cand.copy(), b.pX.copy(), b.pR.copy(), st.lX.copy(), st.lR.copy())
     if parallel:
-        status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef)
+        status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef, b.hist, st.pairs_old, st.hist_old)
     else:
-        status = E.advance_serial(*args, b.pair_out.copy(), st.link_out.copy(), force, prm, clock, st.coef)
+        status = E.advance_serial(*args, b.pair_out.copy(), st.link_out.copy(), force, prm, clock, st.coef, b.hist,
+                                  st.pairs_old, st.hist_old)
     assert status == K.STATUS_OK
     return gear, force, lane_force
 
