@@ -153,7 +153,7 @@ def aggregate(points: list[dict], threshold: float) -> dict:
 
 
 def fmt(ms) -> str:
-    m, s = ms
+    m, s = ms[0], ms[1]
     if m is None or not math.isfinite(m):
         return "–"
     return f"{m:.2f} ± {s:.2f}" if s is not None and math.isfinite(s) else f"{m:.2f}"
