@@ -150,3 +150,33 @@ def test_gravity_key_reaches_the_models_checks():
     parts = [small_sim("disks", **{"drum.gravity": g}).stability["dt_max_parts"]["disk contact (disks.Y)"]
              for g in (981.0, 100.0)]
     assert parts[1] > parts[0]
+
+
+def test_the_scenario_is_the_same_bits_whatever_blas_kernel_numpy_picks():
+    """A scenario built under two OpenBLAS CPU kernels (OPENBLAS_CORETYPE) is the same, bit for
+    bit: a link's rest length once went through BLAS (np.linalg.norm) and differed in the last
+    bit, so that one demo gave θ_c = 18.8° and 22.5° on one machine. Every model."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = ("import hashlib, numpy as np\n"
+            "from drumsim import models\n"
+            "from drumsim.config import load_config\n"
+            "from drumsim.stability import resolve\n"
+            "h = hashlib.sha256()\n"
+            f"for shape in {tuple(SHAPES)!r}:\n"
+            f"    cfg = resolve(load_config({str(TINY)!r}, {{'grains.shape': shape, 'time.dt': 1e-5}}))\n"
+            "    sc = models.get(shape).build(cfg, np.random.default_rng(cfg['seed']))\n"
+            "    for a in (sc.position, sc.link_par, sc.vertices, sc.mass, sc.inertia, sc.drive_ref, sc.radius):\n"
+            "        h.update(np.ascontiguousarray(a).tobytes())\n"
+            "print(h.hexdigest())\n")
+    out = set()
+    for core in ("Haswell", "SkylakeX", "Sandybridge"):
+        env = dict(os.environ, OPENBLAS_CORETYPE=core)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+        assert r.returncode == 0, r.stderr
+        out.add(r.stdout.strip())
+    assert len(out) == 1
+    assert hashlib.sha256(b"").hexdigest() not in out

@@ -134,9 +134,12 @@ def build_disks(cfg, rng: np.random.Generator) -> Scenario:
         for g in range(n):
             lay = compound_layout(sizes[g], rho)
             cs, sn = math.cos(angles[g]), math.sin(angles[g])
-            rot = np.array([[cs, -sn], [sn, cs]])
             b = slice(per * g, per * g + per)
-            pos[b, :2] = centres[g] + lay.offsets @ rot.T
+            # the layout turned by the grain's angle, in plain arithmetic: a matrix product goes
+            # through BLAS, whose last bit depends on the CPU kernel it picks (OPENBLAS_CORETYPE)
+            ox, oy = lay.offsets[:, 0], lay.offsets[:, 1]
+            pos[b, 0] = centres[g][0] + (ox * cs - oy * sn)
+            pos[b, 1] = centres[g][1] + (ox * sn + oy * cs)
             pos[b, 2] = angles[g]
             radius[b] = lay.radius
             mass[b] = lay.mass

@@ -27,6 +27,13 @@ from ..base import Scenario, n_grains_for_fill, shelf_positions
 TRIANGLES_PER_GRAIN = 4
 
 
+def length(d) -> float:
+    """|d| of a 2-vector (cm) in plain IEEE arithmetic: np.linalg.norm goes through BLAS, whose result
+    can differ in the last bit between CPU kernels (OPENBLAS_CORETYPE), and a link's rest length
+    must be the same on every machine for a resumed run to stay bit-identical."""
+    return math.sqrt(float(d[0]) * float(d[0]) + float(d[1]) * float(d[1]))
+
+
 def _ccw(v: np.ndarray) -> np.ndarray:
     """Vertices [3, 2] reordered counter-clockwise."""
     a = v[1] - v[0]
@@ -130,9 +137,10 @@ def _wall_triangles(cfg, first_body: int, density: float):
         a = first_body + 2 * j
         ca = np.array(pos[-2][:2])
         cb = np.array(pos[-1][:2])
-        u = (cb - ca) / np.linalg.norm(cb - ca)
+        L0 = length(cb - ca)
+        u = (cb - ca) / L0
         links.append([a, a + 1])
-        pars.append([kind, u[0], u[1], u[0], u[1], float(np.linalg.norm(cb - ca)), E, I, gam])
+        pars.append([kind, u[0], u[1], u[0], u[1], L0, E, I, gam])
     verts = np.array(verts)
     mass = np.full(len(verts), density * Pw * Pw / 2.0)
     return dict(verts=verts, pos=np.array(pos), species=np.array(species, dtype=np.int64), mass=mass,
@@ -180,7 +188,7 @@ def build(cfg, rng: np.random.Generator) -> Scenario:
         for k in range(4):
             kn = (k + 1) % 4
             d = tc[kn] - tc[k]
-            L0 = float(np.linalg.norm(d))
+            L0 = length(d)
             u = d / L0
             links.append([TRIANGLES_PER_GRAIN * g + k, TRIANGLES_PER_GRAIN * g + kn])
             pars.append([kind, u[0], u[1], u[0], u[1], L0, E, I, gam])

@@ -25,7 +25,7 @@ from ..common.constants import SPECIES_WALL_FREE
 from .beams import link_force
 from ...geometry import segment_depth, triangle_inertia
 from ...numerics import gear_dt_max_1dof, largest_stable_dt, omega_max
-from .build import beam_parameters, bed_radius, square_triangles
+from .build import beam_parameters, bed_radius, length, square_triangles
 
 # parts of the check that a heavier grain relieves (the refusal message says so)
 DENSITY_PARTS = frozenset({"grain beams", "contact", "contact tangential", "wall element"})
@@ -88,7 +88,7 @@ def reference_grain(cfg, P):
     for k in range(4):
         kn = (k + 1) % 4
         d = cents[kn] - cents[k]
-        L0 = float(np.linalg.norm(d))
+        L0 = length(d)
         links.append([k, kn])
         pars.append([kind, d[0] / L0, d[1] / L0, d[0] / L0, d[1] / L0, L0, E, I, gam])
     return pos, mass, inertia, np.array(links), np.array(pars)
