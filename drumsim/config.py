@@ -38,6 +38,11 @@ class Key:
     positive: bool = False    # strictly > 0
     doc: str = ""
     unit: str = ""
+    # a key added after runs were made: the value that reproduces the behaviour from before it
+    # existed. At that value the key is left out of the config hash (Config.run_toml), so a run
+    # started by an earlier drumsim resumes under a later one (docs/RELIABILITY.md §10).
+    neutral: Any = None
+    has_neutral: bool = False
 
 
 # The fidelity study's default (docs/FIDELITY.md): grains that keep their shape under their own weight.
@@ -49,11 +54,12 @@ DT_SAFETY = 0.6
 MAX_STAGES = 10_000
 MAX_DT = 1e-2              # s: no granular contact resolves at a coarser step
 MAX_LIST = 64              # values of a list key (analysis.flow_windows)
+MAX_SEED = 2 ** 63 - 1     # a seed is stored as a signed 64-bit integer (checkpoint, trajectory)
 # sections that describe what is measured, not what is run: outside the config hash (Config.run_toml)
 ANALYSIS_SECTIONS = ("analysis",)
 
 SCHEMA: dict[str, Any] = {
-    "seed": Key(1, "int", lo=0, unit="-", doc="seed of the generator for sizes and placement"),
+    "seed": Key(1, "int", lo=0, hi=MAX_SEED, unit="-", doc="seed of the generator for sizes and placement"),
     "drum": {
         "diameter": Key(4.0, "float", positive=True, unit="cm", doc="inner diameter of the drum"),
         "wall_elements": Key("auto", "int_auto", lo=8, hi=100000, unit="1",
@@ -191,6 +197,14 @@ def _fmt(v):
     return repr(v) if isinstance(v, str) else str(v)
 
 
+def _as_float(dotted: str, value) -> float:
+    try:
+        return float(value)
+    except OverflowError:     # an integer of hundreds of digits
+        raise InputError(f"config key '{dotted}' = an integer of {len(str(abs(value)))} digits: expected a "
+                         f"finite number") from None
+
+
 def _check_value(dotted: str, key: Key, value: Any) -> Any:
     if key.kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
@@ -203,7 +217,7 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
     elif key.kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a number")
-        value = float(value)
+        value = _as_float(dotted, value)
         if not math.isfinite(value):
             raise InputError(f"config key '{dotted}' = {value}: expected a finite number")
     elif key.kind == "float_auto":
@@ -211,7 +225,7 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: expected a number or \"auto\"")
-        value = float(value)
+        value = _as_float(dotted, value)
         if not math.isfinite(value):
             raise InputError(f"config key '{dotted}' = {value}: expected a finite number")
         if value > MAX_DT:
@@ -251,11 +265,16 @@ def _check_value(dotted: str, key: Key, value: Any) -> Any:
             raise InputError(f"config key '{dotted}' = {_fmt(value)}: allowed values are {allowed}")
     if key.positive and not value > 0:
         raise InputError(f"config key '{dotted}' = {value}: must be > 0")
+    shown = value if not isinstance(value, int) or abs(value) < 10 ** 30 else f"an integer of {len(str(abs(value)))} digits"
     if key.lo is not None and value < key.lo:
-        raise InputError(f"config key '{dotted}' = {value}: must be >= {key.lo:g}")
+        raise InputError(f"config key '{dotted}' = {shown}: must be >= {_bound(key, key.lo)}")
     if key.hi is not None and value > key.hi:
-        raise InputError(f"config key '{dotted}' = {value}: must be <= {key.hi:g}")
+        raise InputError(f"config key '{dotted}' = {shown}: must be <= {_bound(key, key.hi)}")
     return value
+
+
+def _bound(key: Key, v) -> str:
+    return str(int(v)) if key.kind in ("int", "int_auto") else f"{v:g}"
 
 
 def _flatten(data: dict, prefix="") -> dict[str, Any]:
@@ -291,6 +310,8 @@ def parse_set(items) -> dict[str, Any]:
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw
+        except RecursionError:
+            raise InputError(f"--set '{key}': the value is nested too deeply") from None
         out[key] = value
     return out
 
@@ -300,10 +321,60 @@ def read_toml(path) -> dict:
     if not p.is_file():
         raise InputError(f"config file '{path}' does not exist")
     try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"config file '{path}': unreadable ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"config file '{path}' is not valid TOML: {str(exc).splitlines()[0]}") from None
+    return loads_toml(text, f"config file '{path}'")
+
+
+MAX_DEPTH = 32     # tables and arrays nested deeper than this are no drumsim config
+
+
+def loads_toml(text: str, where: str) -> dict:
+    """TOML text → dict; InputError (one line) when it is not TOML or nested beyond MAX_DEPTH
+    (a config is two tables deep; a file nested thousands deep would exhaust the recursion)."""
+    depth = _max_nesting(text)
+    if depth > MAX_DEPTH:
+        raise InputError(f"{where} nests brackets {depth} deep; at most {MAX_DEPTH}")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         msg = str(exc).splitlines()[0]
-        raise InputError(f"config file '{path}' is not valid TOML: {msg}") from None
+        raise InputError(f"{where} is not valid TOML: {msg}") from None
+    except RecursionError:
+        raise InputError(f"{where} is nested too deeply") from None
+
+
+def _max_nesting(text: str) -> int:
+    """The deepest nesting of [ and { outside strings and comments (an upper bound of TOML's)."""
+    depth = top = 0
+    quote = None
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if quote:
+            if c == "\\" and quote == '"':
+                i += 2
+                continue
+            if c == quote:
+                quote = None
+            elif c == "\n" and quote in ("'", '"'):
+                quote = None
+        elif c in "\"'":
+            quote = c
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif c in "[{":
+            depth += 1
+            top = max(top, depth)
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        i += 1
+    return top
 
 
 class Config:
@@ -342,12 +413,36 @@ class Config:
         return tomli_w.dumps(self.as_dict())
 
     def run_toml(self) -> str:
-        """The config without the sections that only the analysis reads: what the config hash of
-        --resume and --from covers, so that a new analysis key or value does not orphan a run."""
-        return tomli_w.dumps({k: v for k, v in self.as_dict().items() if k not in ANALYSIS_SECTIONS})
+        """What the config hash of --resume and --from covers (docs/RELIABILITY.md §10): every key
+        but the sections that only the analysis reads (a new analysis key or value does not orphan a
+        run) and the keys that stand at their ``neutral`` value (a key added by a later drumsim
+        whose value reproduces the earlier behaviour: a run started before it existed resumes)."""
+        out: dict[str, Any] = {}
+        for dotted, v in self._flat.items():
+            key = KEYS.get(dotted)
+            if dotted.split(".")[0] in ANALYSIS_SECTIONS or (key is not None and key.has_neutral
+                                                             and v == key.neutral):
+                continue
+            parts = dotted.split(".")
+            d = out
+            for p in parts[:-1]:
+                d = d.setdefault(p, {})
+            d[parts[-1]] = v
+        return tomli_w.dumps(out)
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Config":
+        """This config with ``{dotted key: value}`` replaced, validated and resolved, by the rule of
+        files and ``--set``: fill and n_grains together are refused; a fill replaces the n_grains
+        of this config (n_grains = 0: N from the fill), an n_grains its fill."""
+        for k in overrides:
+            if k not in KEYS:
+                raise _unknown(k)
+        _one_of_fill_and_count(overrides, "overrides")
         flat = dict(self._flat)
+        if overrides.get("grains.n_grains"):
+            flat["grains.fill"] = KEYS["grains.fill"].default
+        if "grains.fill" in overrides:
+            flat["grains.n_grains"] = 0
         flat.update(overrides)
         return resolve(validate(flat, self.source))
 
@@ -508,7 +603,7 @@ def resolve(cfg: Config) -> Config:
 
 
 def config_from_text(text: str) -> Config:
-    return resolve(validate(_flatten(tomllib.loads(text))))
+    return resolve(validate(_flatten(loads_toml(text, "the config"))))
 
 
 # ------------------------------------------------------------------ the schema, for people to read

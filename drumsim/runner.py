@@ -24,8 +24,8 @@ import numpy as np
 from . import __version__
 from .config import Config, load_config
 from .errors import EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, Interrupted, RunFailed
-from .io.rundir import (CHECKPOINT, RunLock, config_hash, ensure_space, existing_outputs, fault, read_run_config,
-                         remove_leftovers, remove_outputs)
+from .io.rundir import (CHECKPOINT, RunLock, config_hash, ensure_space, existing_outputs, fault, interrupted_start,
+                         read_run_config, remove_leftovers, remove_outputs)
 from .observables import NAMES, SHAPES, UNITS
 from .console import kernels_cached
 from .io.atomic import atomic_write_text
@@ -34,13 +34,29 @@ from .provenance import RUN_JSON, author, build_provenance, describe, new_record
 FAILED_STATE = "failed-state.h5"
 
 
+# a stop asked from outside the run's own signal handlers: a sweep's pool worker sets it when the
+# sweep is stopped (drumsim.sweep.pool), also while the run is still starting (compiling), when a
+# SIGINT would find no handler yet and be lost
+EXTERNAL_STOP = threading.Event()
+
+
 class _Signals:
     """SIGINT/SIGTERM set a flag that the loop checks between chunks (main thread only: worker
-    threads, e.g. under Dask, cannot install handlers)."""
+    threads, e.g. under Dask, cannot install handlers); ``EXTERNAL_STOP`` counts as a SIGINT."""
 
     def __init__(self):
-        self.caught = None
+        self._caught = None
         self._old = {}
+
+    @property
+    def caught(self):
+        if self._caught is None and EXTERNAL_STOP.is_set():
+            self._caught = "SIGINT"
+        return self._caught
+
+    @caught.setter
+    def caught(self, value):
+        self._caught = value
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -63,7 +79,7 @@ class Run:
 
     def __init__(self, cfg: Config, run_dir: Path, resume: bool, threads: int | None, progress,
                  source=None, source_spec: str | None = None):
-        from .io.checkpoint import read_checkpoint
+        from .io.checkpoint import read_checkpoint, read_checkpoint_attrs
         from .simulation import Simulation
 
         self.cfg = cfg
@@ -71,10 +87,11 @@ class Run:
         self.progress = progress
         self.log = None        # progress.RunLog, once the run directory is ours
         self.record = None     # the run.json record (provenance.new_record)
-        ck = None
+        self.lock = None       # io/rundir.RunLock, checked before every checkpoint
+        attrs = None
         parallel = None
         if resume:
-            arrays, attrs = read_checkpoint(run_dir / CHECKPOINT)
+            attrs = read_checkpoint_attrs(run_dir / CHECKPOINT)
             if attrs.get("config_hash") != config_hash(cfg.run_toml()):
                 raise InputError(f"{run_dir / CHECKPOINT} belongs to a different configuration than "
                                  f"{run_dir / 'config.toml'}")
@@ -84,7 +101,6 @@ class Run:
                 raise InputError(f"{run_dir / CHECKPOINT}: attribute 'parallel' = {attrs.get('parallel')!r}; "
                                  f"allowed true or false")
             parallel = attrs["parallel"]
-            ck = (arrays, attrs)
         self.sim = Simulation(cfg, threads=threads, parallel=parallel)
         if source is not None:      # --from: the bodies' state of another run, settling skipped
             from .source import check_bodies
@@ -93,8 +109,10 @@ class Run:
             self.sim.start_from(source.gear, source.clock, source.full_gear, source.dt)
         self.n_segments = 0
         self.done_already = False
-        if ck is not None:
-            arrays, attrs = ck
+        if attrs is not None:
+            # the arrays of this run's shapes only: a crafted file cannot make us allocate more
+            expect = {k: v.shape for k, v in self.sim.checkpoint_arrays().items()}
+            arrays, attrs = read_checkpoint(run_dir / CHECKPOINT, expect=expect)
             self.sim.validate_checkpoint(arrays, attrs, where=str(run_dir / CHECKPOINT))
             self.sim.restore(arrays, int(attrs["step"]), int(attrs.get("settle_steps", -1)))
             self.n_segments = int(attrs["n_segments"])
@@ -104,7 +122,7 @@ class Run:
         self.every_frame = max(1, int(round(cfg["output.frame_interval"] / dt)))
         self.every_checkpoint = max(1, int(round(cfg["output.checkpoint_interval"] / dt)))
         self.writer = None
-        self.resumed = ck is not None
+        self.resumed = attrs is not None
 
     # ------------------------------------------------------------------ writers
     def open_writer(self):
@@ -140,6 +158,8 @@ class Run:
                               st.angular_velocity, contacts=contacts)
 
     def checkpoint(self, done=False):
+        if self.lock is not None:
+            self.lock.verify()   # still the one writer
         self._check_health()   # a bad state never replaces the last good checkpoint
         ensure_space(self.dir, self.writer.pending_bytes() + self.sim.gear.nbytes * 2, "a checkpoint")
         self.n_segments = self.writer.commit()
@@ -252,35 +272,43 @@ def _check_run_dir(run_dir: Path):
             break
 
 
-def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool = False) -> tuple[Config, Path]:
-    """Validate everything that can be validated before any file is written."""
+def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool = False) -> tuple[Config | None, Path]:
+    """Validate everything that can be validated before the run directory is locked; nothing in the
+    run directory is read here (that waits for the lock: ``resume_config``, ``claim``). Returns the
+    config asked for (for ``--resume``: the CONFIG and ``--set`` to compare, or None) and the path."""
     run_dir = Path(run_dir)
     _check_run_dir(run_dir)
     if resume:
         if overwrite:
             raise InputError("--resume and --overwrite exclude each other")
-        cfile = run_dir / "config.toml"
-        if not (run_dir / CHECKPOINT).is_file() or not cfile.is_file():
-            raise InputError(f"--resume: {run_dir} holds no run to resume (needs config.toml and {CHECKPOINT})")
-        cfg = read_run_config(run_dir)
-        if config_path is not None:
-            asked = load_config(config_path, overrides)
-            if asked.to_toml() != cfg.to_toml():
-                diff = sorted(k for k, v in asked.flat().items() if cfg.flat().get(k) != v)
-                raise InputError(f"--resume: {config_path} differs from the config.toml of {run_dir} "
-                                 f"({', '.join(diff[:4])}{', …' if len(diff) > 4 else ''}); a resumed run keeps "
-                                 f"its config.toml")
-        elif overrides:
-            if cfg.with_overrides(overrides).to_toml() != cfg.to_toml():
-                raise InputError(f"--resume: --set changes the configuration of {run_dir}; a resumed run "
-                                 f"keeps its config.toml")
-        return cfg, run_dir
-    cfg = load_config(config_path, overrides)
-    present = existing_outputs(run_dir)
-    if present and not overwrite:
-        raise InputError(f"run directory {run_dir} already holds drumsim output ({', '.join(present[:4])}); "
-                         f"use --resume to continue it, --overwrite to replace it, or another -o")
-    return cfg, run_dir
+        if not run_dir.is_dir():
+            raise InputError(f"--resume: {run_dir} holds no run to resume (no such directory)")
+        asked = load_config(config_path, overrides) if config_path is not None else None
+        return asked, run_dir
+    return load_config(config_path, overrides), run_dir
+
+
+def resume_config(run_dir: Path, config_path, overrides: dict, asked: Config | None) -> Config:
+    """Under the lock: the run's own config.toml, refused when CONFIG or ``--set`` change it."""
+    cfg = read_run_config(run_dir)
+    if asked is not None:
+        if asked.to_toml() != cfg.to_toml():
+            diff = sorted(k for k, v in asked.flat().items() if cfg.flat().get(k) != v)
+            raise InputError(f"--resume: {config_path} differs from the config.toml of {run_dir} "
+                             f"({', '.join(diff[:4])}{', …' if len(diff) > 4 else ''}); a resumed run keeps "
+                             f"its config.toml")
+    elif overrides:
+        if cfg.with_overrides(overrides).to_toml() != cfg.to_toml():
+            raise InputError(f"--resume: --set changes the configuration of {run_dir}; a resumed run "
+                             f"keeps its config.toml")
+    return cfg
+
+
+def _os_error_line(exc: OSError) -> str:
+    """One line for a write error: the file, and the system's words for the errno."""
+    where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+    what = os.strerror(exc.errno) if isinstance(exc.errno, int) else " ".join(str(exc.strerror or exc).split())
+    return f"error: writing the run failed{where}: {what}; the last checkpoint is kept"
 
 
 def finish_consolidation(run: "Run") -> str | None:
@@ -355,11 +383,27 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         if source_spec is not None and resume:
             raise InputError("--from and --resume exclude each other: a resumed run continues from its "
                              "own checkpoint")
-        cfg, run_dir = prepare(config_path, run_dir, overrides, resume, overwrite)
+        asked, run_dir = prepare(config_path, run_dir, overrides, resume, overwrite)
+        restart = False
+        if resume:
+            # the lock first: nothing of the run directory is read before it (a resume that read the
+            # checkpoint and then waited for the owner would continue from a stale state)
+            lock = RunLock(run_dir).acquire()
+            fault("pause:locked")
+            cfile = run_dir / "config.toml"
+            if not (run_dir / CHECKPOINT).is_file() and interrupted_start(run_dir) and cfile.is_file():
+                restart = True       # killed before its first checkpoint: start it again, same config
+            elif not (run_dir / CHECKPOINT).is_file() or not cfile.is_file():
+                raise InputError(f"--resume: {run_dir} holds no run to resume (needs config.toml and {CHECKPOINT})")
+            cfg = resume_config(run_dir, config_path, overrides, asked)
+        else:
+            cfg = asked
         if not resume and cfg["run.from"]:      # the config's equivalent of --from
             if source_spec is not None and source_spec != cfg["run.from"]:
                 raise InputError(f"--from {source_spec} and config key 'run.from' = {cfg['run.from']!r} "
                                  f"disagree; give one of them")
+            source_spec = cfg["run.from"]
+        if restart and cfg["run.from"]:
             source_spec = cfg["run.from"]
         source = None
         if source_spec is not None:
@@ -374,25 +418,38 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         reporter = Reporter(quiet=quiet, console=console)
         if not kernels_cached():            # building the Simulation is what compiles them
             reporter.announce_compiling()
-        run = Run(cfg, run_dir, resume, threads, reporter.update, source=source,
-                  source_spec=source_spec)   # reads only: nothing written yet
-        created = not run_dir.exists()
-        try:
-            run_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise InputError(f"-o {run_dir}: cannot create the run directory ({exc.strerror})") from None
-        try:
-            lock = RunLock(run_dir).acquire()
-        except InputError:
-            if created:
-                shutil.rmtree(run_dir, ignore_errors=True)
-            raise
-        if resume:
-            remove_leftovers(run_dir)
-        elif overwrite:
+        fault("pause:start")
+        run = Run(cfg, run_dir, resume and not restart, threads, reporter.update, source=source,
+                  source_spec=source_spec)   # a fresh run reads nothing of the run directory
+        if not resume:
+            created = not run_dir.exists()
+            try:
+                run_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise InputError(f"-o {run_dir}: cannot create the run directory ({exc.strerror})") from None
+            try:
+                lock = RunLock(run_dir).acquire()
+            except InputError:
+                if created:
+                    shutil.rmtree(run_dir, ignore_errors=True)
+                raise
+            fault("pause:locked")
+            # under the lock: what is in the directory now
+            if overwrite:
+                remove_outputs(run_dir)
+            elif existing_outputs(run_dir):
+                if not interrupted_start(run_dir):
+                    present = existing_outputs(run_dir)
+                    raise InputError(f"run directory {run_dir} already holds drumsim output "
+                                     f"({', '.join(present[:4])}); use --resume to continue it, --overwrite to "
+                                     f"replace it, or another -o")
+                restart = True
+        if restart:      # nothing in it can be resumed or lost: drumsim's own files go
             remove_outputs(run_dir)
-        elif existing_outputs(run_dir):      # written between prepare and the lock
-            raise InputError(f"run directory {run_dir} already holds drumsim output; use --overwrite")
+            resume = False
+        elif resume:
+            remove_leftovers(run_dir)
+        run.lock = lock
         run.log = reporter.log = RunLog(run_dir / LOG_NAME)
         took_over = (f"{run_dir}: took over the lock left by {lock.took_over}, which is no longer running"
                      if lock.took_over else None)
@@ -421,14 +478,20 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             reporter.message(f"from {r['run']} at t = {r['time']:.6g} s (step {r['step']}): {what}; "
                              f"settling skipped")
         if not resume:
+            # run.json before config.toml: a directory with a config.toml but no run.json is never an
+            # interrupted start of drumsim's (it may be the user's own config.toml, -o .)
+            _write_record(run_dir, run.record)
+            if restart:
+                reporter.message(f"{run_dir}: restarting a run that was stopped before its first checkpoint")
             atomic_write_text(run_dir / "config.toml", cfg.to_toml())
+            fault("start:config")
         else:
             from .io.checkpoint import kept_checkpoints
 
             for step, path in kept_checkpoints(run_dir):   # later than the resumed state: not this run's
                 if step > run.sim.step:
                     os.unlink(path)
-        _write_record(run_dir, run.record)
+            _write_record(run_dir, run.record)
         run.open_writer()
         run._flush_warnings()
         reporter.start(run)
@@ -453,9 +516,12 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         code = EXIT_OK
         return code
     except OSError as exc:
-        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
         code = EXIT_FAILED
-        _report(run, f"error: writing the run failed{where}: {exc.strerror or exc}; the last checkpoint is kept")
+        _report(run, _os_error_line(exc))
+        return code
+    except RecursionError:
+        code = EXIT_INPUT
+        _report(run, "error: the input is nested too deeply to read")
         return code
     except InputError as exc:
         code = EXIT_INPUT

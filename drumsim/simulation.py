@@ -30,6 +30,16 @@ HEALTH_EVERY = 0.01   # s: how often Simulation.run() checks the state for a blo
 SPEED_LIMIT_FACTOR = 10.0   # × the fastest flow the drum can drive: faster is a blow-up
 
 
+def _check_threads(threads) -> None:
+    """``threads``: None (the config's run.threads) or an integer 1 … 1024, as ``--threads``."""
+    if threads is None:
+        return
+    if isinstance(threads, (bool, np.bool_)) or not isinstance(threads, (int, np.integer)):
+        raise TypeError(f"threads = {threads!r}: expected an integer 1 … 1024 or None")
+    if not 1 <= threads <= 1024:
+        raise ValueError(f"threads = {threads}: allowed 1 … 1024 (or None: run.threads)")
+
+
 class Simulation:
     """A drum, its grains and wall, and their Gear state; the engine of ``drumsim run`` without
     files (CGS units: cm, s, g per cm of depth, dyn, erg).
@@ -65,6 +75,11 @@ class Simulation:
         one-thread (False) kernels, whose force sums differ in round-off; ``check_stability``:
         refuse (InputError) a time step beyond the stability limit or a bed that would be
         squashed (``run.max_bed_strain``)."""
+        if not isinstance(cfg, Config):
+            raise TypeError(f"Simulation(cfg): a drumsim.Config (drumsim.load_config), not {type(cfg).__name__}")
+        _check_threads(threads)
+        if parallel is not None and not isinstance(parallel, (bool, np.bool_)):
+            raise TypeError(f"parallel = {parallel!r}: expected True, False or None")
         self.cfg = cfg
         self.model = models.get(cfg["grains.shape"])
         self.rng = np.random.default_rng(cfg["seed"])
@@ -119,16 +134,19 @@ class Simulation:
         the last stage's value (see :meth:`run`)."""
         from pathlib import Path
 
-        from .io.checkpoint import read_checkpoint
+        from .io.checkpoint import read_checkpoint, read_checkpoint_attrs
         from .io.rundir import CHECKPOINT, read_run_config
 
         run_dir = Path(run_dir)
+        _check_threads(threads)
         cfg = read_run_config(run_dir)
-        arrays, attrs = read_checkpoint(run_dir / CHECKPOINT)
+        attrs = read_checkpoint_attrs(run_dir / CHECKPOINT)
         parallel = attrs.get("parallel")
         if not isinstance(parallel, bool):
             raise InputError(f"{run_dir / CHECKPOINT}: attribute 'parallel' = {parallel!r}; allowed true or false")
         sim = cls(cfg, threads=threads, parallel=parallel)
+        expect = {k: v.shape for k, v in sim.checkpoint_arrays().items()}
+        arrays, attrs = read_checkpoint(run_dir / CHECKPOINT, expect=expect)
         sim.validate_checkpoint(arrays, attrs, where=str(run_dir / CHECKPOINT))
         sim.restore(arrays, int(attrs["step"]), int(attrs.get("settle_steps", -1)))
         return sim
@@ -227,15 +245,32 @@ class Simulation:
         return total_steps(self.schedule)
 
     def set_state(self, position=None, angle=None, velocity=None, angular_velocity=None):
-        """Replace parts of the state (cm, rad, cm/s, rad/s); restarts the Gear history."""
-        if position is not None:
-            self.gear[0, :, :2] = position
-        if angle is not None:
-            self.gear[0, :, 2] = angle
-        if velocity is not None:
-            self.gear[1, :, :2] = np.asarray(velocity) * self.dt
-        if angular_velocity is not None:
-            self.gear[1, :, 2] = np.asarray(angular_velocity) * self.dt
+        """Replace parts of the state (cm, rad, cm/s, rad/s); restarts the Gear history. Each array
+        has the state's own shape (position, velocity [N, 2]; angle, angular_velocity [N]) and finite
+        values, else ValueError (nothing is changed): no broadcasting of one body to all."""
+        given = {}
+        for name, value, shape in (("position", position, (self.n, 2)), ("angle", angle, (self.n,)),
+                                   ("velocity", velocity, (self.n, 2)),
+                                   ("angular_velocity", angular_velocity, (self.n,))):
+            if value is None:
+                continue
+            try:
+                a = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"set_state({name}=…): not an array of numbers") from None
+            if a.shape != shape:
+                raise ValueError(f"set_state({name}=…): shape {list(a.shape)}; this simulation's is {list(shape)}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"set_state({name}=…): NaN or infinity in {int(np.sum(~np.isfinite(a)))} values")
+            given[name] = a
+        if "position" in given:
+            self.gear[0, :, :2] = given["position"]
+        if "angle" in given:
+            self.gear[0, :, 2] = given["angle"]
+        if "velocity" in given:
+            self.gear[1, :, :2] = given["velocity"] * self.dt
+        if "angular_velocity" in given:
+            self.gear[1, :, 2] = given["angular_velocity"] * self.dt
         self._start_gear()
 
     def forces(self):
@@ -313,8 +348,16 @@ class Simulation:
         ValueError."""
         if (steps is None) == (until is None):
             raise ValueError("run() takes steps or until (s), exactly one of them")
-        if steps is not None and int(steps) < 0:
-            raise ValueError(f"run(steps={steps}): steps must be >= 0")
+        if steps is not None:
+            if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)):
+                raise TypeError(f"run(steps={steps!r}): steps must be an integer")
+            if steps < 0:
+                raise ValueError(f"run(steps={steps}): steps must be >= 0")
+        else:
+            if isinstance(until, (bool, np.bool_)) or not isinstance(until, (int, float, np.integer, np.floating)):
+                raise TypeError(f"run(until={until!r}): until must be a number of seconds")
+            if not math.isfinite(until):
+                raise ValueError(f"run(until={until}): until must be a finite time (s)")
         end = self.step + int(steps) if steps is not None else int(round(until / self.dt))
         if end < self.step:
             raise ValueError(f"run(until={until}): the simulation is already at t = {self.time:.6g} s "
@@ -407,6 +450,30 @@ class Simulation:
         t = attrs.get("time")
         if not isinstance(t, float) or abs(t - attrs["step"] * self.dt) > 1e-9 * max(1.0, abs(t)):
             raise InputError(f"{where}: attribute 'time' = {t!r}; step × dt = {attrs['step'] * self.dt!r} s")
+        self._check_checkpoint_state(arrays["gear"], where)
+
+    def _check_checkpoint_state(self, gear, where: str) -> None:
+        """A checkpoint's state must be one a run can have written: the health check guards every
+        checkpoint write, so every grain is inside the drum and no faster than the speed limit, and
+        every wall body by the ring. Anything else is a damaged or crafted file (exit 2), not a run
+        that went bad."""
+        R = self.scenario.drum_radius
+        sel = self.grain >= 0
+        r = np.hypot(gear[0, :, 0], gear[0, :, 1])
+        if sel.any() and r[sel].max() > R:
+            k = int(np.flatnonzero(sel)[np.argmax(r[sel])])
+            raise InputError(f"{where}: array 'gear': body {k} (a grain) is {r[k]:.6g} cm from the centre, outside "
+                             f"the drum of radius {R:g} cm: a bad checkpoint")
+        reach = R + 4.0 * self.cfg["drum.wall_size"]
+        if r.max() > reach:
+            k = int(np.argmax(r))
+            raise InputError(f"{where}: array 'gear': body {k} is {r[k]:.6g} cm from the centre, beyond the "
+                             f"wall ({reach:g} cm): a bad checkpoint")
+        # body speeds (a grain's spin adds to its centre's speed): twice the health check's limit
+        v = np.hypot(gear[1, sel, 0], gear[1, sel, 1]) / self.dt
+        if v.size and v.max() > 2.0 * self.speed_limit:
+            raise InputError(f"{where}: array 'gear': a grain body moves at {v.max():.6g} cm/s, beyond "
+                             f"{2.0 * self.speed_limit:.6g} cm/s: a bad checkpoint")
 
     def restore(self, arrays: dict, step: int, settle_steps: int | None = None):
         """Restore the state written by ``checkpoint_arrays`` at ``step`` (and the step settling

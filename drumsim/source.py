@@ -17,6 +17,12 @@ import numpy as np
 
 from .errors import InputError
 
+# bounds of what a source file may declare before it is read (a crafted file must not make us
+# allocate terabytes): bodies of the largest run (models.MAX_GRAINS grains of 5 bodies and a wall),
+# and rows of a frame clock or a sample series
+MAX_BODIES = 6_000_000
+MAX_ROWS = 100_000_000
+
 
 @dataclass
 class SourceState:
@@ -55,36 +61,62 @@ def _bodies_of_trajectory(path: Path, where: str) -> dict:
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
+        with h5py.File(path, "r", locking=False) as f:
             b = f["particles/bodies"]
-            return {"grain": b["grain"][...], "species": b["species"][...],
-                    "vertices": b["shape/vertices"][...], "radius": b["shape/radius"][...],
-                    "drum_radius": float(f["parameters/drum"].attrs["radius"])}
-    except (OSError, KeyError) as exc:
-        raise InputError(f"{where}: {path} is missing or not a drumsim trajectory ({exc})") from None
+            shapes = {"grain": ("grain",), "species": ("species",), "vertices": ("shape/vertices", 3, 2),
+                      "radius": ("shape/radius",)}
+            n = b["grain"].shape[0] if b["grain"].ndim == 1 else -1
+            if not 0 < n <= MAX_BODIES:
+                raise InputError(f"{where}: {path}: /particles/bodies/grain has shape {list(b['grain'].shape)}; "
+                                 f"allowed [N] with 0 < N <= {MAX_BODIES}")
+            out = {}
+            for key, (name, *rest) in shapes.items():   # every body array of the same N, checked before reading
+                if tuple(b[name].shape) != (n, *rest):
+                    raise InputError(f"{where}: {path}: /particles/bodies/{name} has shape {list(b[name].shape)}; "
+                                     f"the trajectory has {n} bodies, so [{', '.join(map(str, (n, *rest)))}]")
+                out[key] = b[name][...]
+            out["drum_radius"] = float(f["parameters/drum"].attrs["radius"])
+            return out
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {path} is missing or not a drumsim trajectory ({' '.join(str(exc).split())})") from None
 
 
-def _read_frame(path: Path, t: float, frame_interval: float, where: str, kept: str = ""):
+def _read_frame(path: Path, t: float, frame_interval: float, where: str, kept: str = "", n_bodies: int = 0):
     """The frame of ``path`` nearest ``t`` (s): (index, step, time, position, angle, velocity,
     angular_velocity, drum angle at that step)."""
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
+        with h5py.File(path, "r", locking=False) as f:
             b = f["particles/bodies"]
+            for name in ("position/time", "position/step", "observables/drum_angle/step",
+                         "observables/drum_angle/value"):
+                ds = f[name] if name.startswith("observables") else b[name]
+                if ds.ndim != 1 or ds.shape[0] > MAX_ROWS:
+                    raise InputError(f"{where}: {path}: {ds.name} has shape {list(ds.shape)}; allowed [T] "
+                                     f"with T <= {MAX_ROWS}")
             times = b["position/time"][...]
             steps = b["position/step"][...]
             if times.size == 0:
                 raise InputError(f"{where}: {path} holds no frame yet")
+            if steps.shape != times.shape:
+                raise InputError(f"{where}: {path}: /particles/bodies/position/step and time differ in length")
             k = int(np.argmin(np.abs(times - t)))
             if abs(times[k] - t) > 0.5 * frame_interval + 1e-12:
                 raise InputError(f"{where}: t = {t:g} s is outside the trajectory (frames at {times[0]:g} … "
                                  f"{times[-1]:g} s every {frame_interval:g} s{kept})")
-            arrays = [b[name]["value"][k] for name in ("position", "angle", "velocity", "angular_velocity")]
+            arrays = []
+            for name, rest in (("position", (2,)), ("angle", ()), ("velocity", (2,)), ("angular_velocity", ())):
+                ds = b[name]["value"]
+                if ds.ndim != 2 + len(rest) or ds.shape[0] <= k or tuple(ds.shape[1:]) != (n_bodies, *rest):
+                    raise InputError(f"{where}: {path}: {ds.name} has shape {list(ds.shape)}; the trajectory has "
+                                     f"{n_bodies} bodies and {times.size} frames, so "
+                                     f"[{times.size}, {', '.join(map(str, (n_bodies, *rest)))}]")
+                arrays.append(ds[k])
             s_step = f["observables/drum_angle/step"][...]
             s_val = f["observables/drum_angle/value"][...]
-    except (OSError, KeyError) as exc:
-        raise InputError(f"{where}: {path} is not a readable drumsim trajectory ({exc})") from None
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {path} is not a readable drumsim trajectory ({' '.join(str(exc).split())})") from None
     if s_step.size == 0 or s_step.shape != s_val.shape:
         raise InputError(f"{where}: {path} has no ring-angle samples (observables/drum_angle) to place the wall")
     hit = np.flatnonzero(s_step == steps[k])
@@ -96,7 +128,7 @@ def _read_frame(path: Path, t: float, frame_interval: float, where: str, kept: s
 
 def read_source(spec: str) -> SourceState:
     """Resolve ``--from RUN[:TIME]`` into the state to start from (raises InputError, one line)."""
-    from .io.checkpoint import kept_checkpoints, read_checkpoint
+    from .io.checkpoint import kept_checkpoints, read_checkpoint, read_checkpoint_attrs
     from .io.rundir import CHECKPOINT, config_hash as _config_hash, read_run_config
 
     run_dir, t = parse_from(spec)
@@ -119,7 +151,7 @@ def read_source(spec: str) -> SourceState:
         candidates = [(s, Path(p)) for s, p in kept_checkpoints(run_dir)]
         if (run_dir / CHECKPOINT).is_file():
             try:
-                _, a = read_checkpoint(run_dir / CHECKPOINT)
+                a = read_checkpoint_attrs(run_dir / CHECKPOINT)
                 if isinstance(a.get("step"), int):
                     candidates.append((a["step"], run_dir / CHECKPOINT))
             except InputError:
@@ -127,9 +159,9 @@ def read_source(spec: str) -> SourceState:
         at = [p for s, p in candidates if abs(s * dt - t) <= 0.5 * dt]
         ck_path = at[0] if at else None
     if ck_path is not None:
-        arrays, attrs = read_checkpoint(ck_path)
-        gear, clock = arrays.get("gear"), arrays.get("clock")
         n = len(bodies["grain"])
+        arrays, attrs = read_checkpoint(ck_path, expect={"gear": (6, n, 3), "clock": (2,)})
+        gear, clock = arrays.get("gear"), arrays.get("clock")
         if gear is None or gear.shape != (6, n, 3) or gear.dtype != np.float64:
             raise InputError(f"{where}: {ck_path}: array 'gear' is missing or not float64 [6, {n}, 3]")
         if clock is None or clock.shape != (2,) or clock.dtype != np.float64:
@@ -145,7 +177,8 @@ def read_source(spec: str) -> SourceState:
         return SourceState(np.array(gear), np.array(clock), True, dt, record, bodies)
     kept = ", ".join(f"{s * dt:g}" for s, _ in kept_checkpoints(run_dir))
     k, step, time, pos, ang, vel, om, phase = _read_frame(run_dir / "trajectory.h5", t, cfg["output.frame_interval"],
-                                                          where, f"; kept checkpoints at {kept} s" if kept else "")
+                                                          where, f"; kept checkpoints at {kept} s" if kept else "",
+                                                          n_bodies=len(bodies["grain"]))
     for name, a in (("position", pos), ("angle", ang), ("velocity", vel), ("angular_velocity", om)):
         if not np.all(np.isfinite(a)):
             raise InputError(f"{where}: frame {k} ({name}) holds NaN or infinity")

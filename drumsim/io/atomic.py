@@ -95,5 +95,35 @@ def atomic_h5_file(path, fault_point=None):
         f = h5py.File(tmp, "w")  # "w" truncates a stale .tmp left by a killed writer
         try:
             yield f
-        finally:
+            _write_fault(path)
+        except BaseException:
+            # the write failed (EFBIG, EIO, EDQUOT, …): closing flushes again and fails again;
+            # the temporary file is discarded, so only the first error is worth reporting
+            with contextlib.suppress(Exception):
+                f.close()
+            raise
+        try:
             f.close()
+        except (RuntimeError, ValueError) as exc:   # h5py reports a failed flush at close so
+            raise OSError(_errno_of(exc), " ".join(str(exc).split()), tmp) from None
+
+
+def _errno_of(exc) -> int | None:
+    """The errno an HDF5 error message names (``errno = 27``), or None."""
+    import re
+
+    m = re.search(r"errno = (\d+)", str(exc))
+    return int(m.group(1)) if m else None
+
+
+def _write_fault(path) -> None:
+    """Fault injection (drumsim.io.rundir.fault): an OSError while writing a segment, a checkpoint
+    or the trajectory, after the data went in and before the file is closed."""
+    if not os.environ.get("DRUMSIM_FAULT"):
+        return
+    from .rundir import fault
+
+    name = os.path.basename(os.fspath(path))
+    kind = ("segment" if name.startswith("seg-") else "checkpoint" if name.startswith("checkpoint")
+            else "trajectory" if name == "trajectory.h5" else name)
+    fault(kind, path)

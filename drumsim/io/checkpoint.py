@@ -60,33 +60,96 @@ def _python_scalar(value):
     return value.item() if isinstance(value, np.generic) else value
 
 
-def read_checkpoint(path):
+# the largest checkpoint array read without a shape to expect: gear [6, N, 3] float64 of the largest
+# run (models.MAX_GRAINS grains of 5 bodies and a wall) is below it
+MAX_ARRAY_BYTES = 1 << 30
+
+
+def _open_checkpoint(path):
+    path = os.fspath(path)
+    try:
+        isfile = os.path.isfile(path)
+        if not isfile:
+            raise InputError(f"checkpoint not found: {path}")
+        with open(path, "rb"):   # unreadable (mode 000, EIO): bad input, named, not a write failure
+            pass
+        is_h5 = h5py.is_hdf5(path)
+    except OSError as e:
+        raise InputError(f"{path}: unreadable checkpoint ({e.strerror or e})") from None
+    if not is_h5:
+        raise InputError(f"{path} is not an HDF5 file, so not a drumsim checkpoint")
+    try:
+        return h5py.File(path, "r", locking=False)
+    except OSError as e:
+        message = " ".join(str(e).split())
+        raise InputError(f"{path}: unreadable checkpoint ({message})") from None
+
+
+def _header(path, f):
+    if f.attrs.get("format") != FORMAT:
+        raise InputError(f"{path} is an HDF5 file but not a drumsim checkpoint (no format={FORMAT!r})")
+    version = f.attrs.get("version")
+    if np.ndim(version) != 0 or version != VERSION:
+        raise InputError(f"{path}: unsupported checkpoint version {version!r} (this drumsim reads {VERSION})")
+    attrs = {}
+    for k in f.attrs:
+        if k in _RESERVED:
+            continue
+        v = f.attrs[k]
+        if np.ndim(v) != 0 or (isinstance(v, (bytes, str)) and len(v) > 1 << 20):
+            raise InputError(f"{path}: attribute {k!r} is not a scalar (a checkpoint's attributes are)")
+        attrs[k] = _python_scalar(v)
+    return attrs
+
+
+def read_checkpoint_attrs(path):
+    """The root attributes of a checkpoint (as :func:`read_checkpoint`), without reading an array."""
+    path = os.fspath(path)
+    try:
+        with _open_checkpoint(path) as f:
+            return _header(path, f)
+    except OSError as e:
+        raise InputError(f"{path}: unreadable checkpoint ({' '.join(str(e).split())})") from None
+
+
+def read_checkpoint(path, expect=None, max_bytes=MAX_ARRAY_BYTES):
     """Read a checkpoint written by `write_checkpoint`.
 
     Returns (arrays, attrs): name -> numpy array (same dtype, shape and bits as written) and
     name -> Python int | float | str | bool, without the reserved "format" and "version".
-    Raises InputError (one line) if `path` is missing, is not HDF5 or is not a drumsim checkpoint.
+    Raises InputError (one line) if `path` is missing, unreadable, not HDF5 or not a drumsim
+    checkpoint. A file from disk is untrusted, so every array is bounded before it is allocated:
+    with ``expect`` (name -> shape) only those arrays are read, and one of another shape is refused
+    unread; without it no array may exceed ``max_bytes``. Virtual datasets and external storage
+    (data in other files) are refused.
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise InputError(f"checkpoint not found: {path}")
-    if not h5py.is_hdf5(path):
-        raise InputError(f"{path} is not an HDF5 file, so not a drumsim checkpoint")
     arrays = {}
+    found = []
 
     def collect(name, obj):
         if isinstance(obj, h5py.Dataset):
-            arrays[name] = obj[...]
+            found.append(name)
 
     try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != FORMAT:
-                raise InputError(f"{path} is an HDF5 file but not a drumsim checkpoint (no format={FORMAT!r})")
-            version = f.attrs.get("version")
-            if np.ndim(version) != 0 or version != VERSION:
-                raise InputError(f"{path}: unsupported checkpoint version {version!r} (this drumsim reads {VERSION})")
-            attrs = {k: _python_scalar(v) for k, v in f.attrs.items() if k not in _RESERVED}
+        with _open_checkpoint(path) as f:
+            attrs = _header(path, f)
             f.visititems(collect)
+            for name in found:
+                if expect is not None and name not in expect:
+                    continue
+                ds = f[name]
+                if ds.is_virtual or ds.external:
+                    raise InputError(f"{path}: array {name!r} is stored in other files (virtual or external); "
+                                     f"a checkpoint holds its own data")
+                if expect is not None and tuple(ds.shape) != tuple(expect[name]):
+                    raise InputError(f"{path}: array {name!r} has shape {list(ds.shape)}; this run's is "
+                                     f"{list(expect[name])}")
+                nbytes = int(np.prod(ds.shape, dtype=object)) * ds.dtype.itemsize
+                if nbytes > max_bytes:
+                    raise InputError(f"{path}: array {name!r} declares shape {list(ds.shape)} "
+                                     f"({nbytes / 1e9:.3g} GB); at most {max_bytes / 1e9:.3g} GB")
+                arrays[name] = ds[...]
     except OSError as e:
         message = " ".join(str(e).split())
         raise InputError(f"{path}: unreadable checkpoint ({message})") from e

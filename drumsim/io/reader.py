@@ -132,6 +132,20 @@ def _check_unit(path: Path, ds, name: str):
                          f"{field.unit or 'no unit (dimensionless)'!s}")
 
 
+# what a trajectory may declare before it is read whole: bodies of the largest run (models.MAX_GRAINS
+# grains of 5 bodies and a wall) and rows of a series (10⁸ samples: 28 h simulated at 1 ms)
+MAX_BODIES = 6_000_000
+MAX_ROWS = 100_000_000
+
+
+def _rows(path: Path, ds, limit: int = MAX_ROWS) -> int:
+    """The declared length of a dataset read whole, refused above ``limit`` before any allocation."""
+    n = ds.shape[0] if ds.shape else 1
+    if n > limit:
+        raise InputError(f"{path}: {ds.name} declares {n} rows; at most {limit} (a damaged or crafted file)")
+    return n
+
+
 def _read(path: Path, ds, sel=()):
     try:
         return ds[sel]
@@ -192,6 +206,7 @@ class RunData:
         self._check_virtual_sources()
 
         pb = f["particles/bodies"]
+        _rows(path, pb["mass"], MAX_BODIES)
         mass = np.asarray(_read(path, pb["mass"]), dtype=float)
         N = mass.size
         grain = np.asarray(_read(path, pb["grain"]), dtype=np.int64)
@@ -225,7 +240,7 @@ class RunData:
                 if sub not in pb[name]:
                     raise InputError(f"{path}: not a drumsim trajectory "
                                      f"(missing /particles/bodies/{name}/{sub})")
-        T = min(lengths + [pb["position/time"].shape[0]])
+        T = min(lengths + [_rows(path, pb["position/time"])])
         self.n_frames = T
         self.frame_time = np.asarray(_read(path, pb["position/time"], slice(0, T)), dtype=float)
         if "step" in pb["position"]:
@@ -242,11 +257,17 @@ class RunData:
             if not isinstance(g, h5py.Group) or "value" not in g:
                 continue
             _check_unit(path, g["value"], name)
-            value = np.asarray(_read(path, g["value"]))
-            time = np.asarray(_read(path, g["time"]), dtype=float) if "time" in g else None
-            step = np.asarray(_read(path, g["step"]), dtype=np.int64) if "step" in g else None
-            if time is None:
+            if "time" not in g:
                 continue
+            # declared lengths first (a crafted file must not make us allocate terabytes), and one
+            # clock for the value: a series shorter or longer than its own clock is damaged
+            lens = {sub: _rows(path, g[sub]) for sub in ("value", "time", "step") if sub in g}
+            if len(set(lens.values())) > 1:
+                raise InputError(f"{path}: /observables/{name}: " + ", ".join(f"{k} has {v} rows" for k, v in lens.items())
+                                 + "; a series and its clock have one length")
+            value = np.asarray(_read(path, g["value"]))
+            time = np.asarray(_read(path, g["time"]), dtype=float)
+            step = np.asarray(_read(path, g["step"]), dtype=np.int64) if "step" in g else None
             S = min(len(value), len(time), len(step) if step is not None else len(time))
             self.observables[name] = Series(step[:S] if step is not None else None,
                                             time[:S], value[:S])
@@ -339,13 +360,25 @@ class RunData:
         f, path = self._f, self.trajectory_path
         self.virtual = False
         seen = set()
-        for name in ("particles/bodies/position/value", "particles/bodies/velocity/value",
-                     "particles/bodies/angle/value", "observables/flow_pos/value",
-                     "observables/stage/value"):
+        virtual = []
+        external = []
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                if obj.is_virtual:
+                    virtual.append(name)
+                elif obj.external:
+                    external.append(name)
+
+        f.visititems(visit)
+        if external:
+            raise InputError(f"{path}: /{external[0]} keeps its data in external files; drumsim reads only "
+                             f"its own segments")
+        for name in virtual:
             ds = f[name]
-            if not ds.is_virtual:
-                continue
-            self.virtual = True
+            if name.startswith(("particles/bodies/position", "particles/bodies/velocity", "particles/bodies/angle",
+                                "observables/flow_pos", "observables/stage")):
+                self.virtual = True
             try:
                 sources = ds.virtual_sources()
             except (OSError, RuntimeError) as exc:
@@ -356,7 +389,14 @@ class RunData:
                 if fn in (".", "") or fn in seen:
                     continue
                 seen.add(fn)
-                candidates = [Path(fn)] if os.path.isabs(fn) else [path.parent / fn, Path(fn)]
+                # the sources of a run's virtual datasets are its own segments: a relative path inside
+                # the run directory. Any other (absolute, or leading out) would read another file.
+                inside = path.parent.resolve()
+                target = (path.parent / fn).resolve()
+                if os.path.isabs(fn) or (target != inside and inside not in target.parents):
+                    raise InputError(f"{path}: /{name} is a virtual dataset over {fn}, outside the run "
+                                     f"directory; drumsim reads only its own segments")
+                candidates = [path.parent / fn]
                 found = [c for c in candidates if c.is_file()]
                 if not found:
                     raise InputError(f"{path}: segment file {fn} referenced by /{name} is missing")

@@ -28,6 +28,30 @@ def _select_point(points: list[Point], point: str) -> Point:
                      f"below {len(points)})")
 
 
+def check_points(sweep, points: list[Point]) -> None:
+    """Every point's whole configuration, as its run will load it (the base, the fixed and swept
+    keys, the seed: cross-checks, the fill/n_grains rule, "auto" resolved), and its ``run.from``
+    source, before anything is written: one bad point is exit 2 with nothing created."""
+    from drumsim.config import load_config
+    from drumsim.source import parse_from
+
+    where = Path(sweep.path).name
+    if Path(sweep.base).resolve() == Path(sweep.path).resolve():
+        raise InputError(f"{where}: base: the sweep file itself; base names a scenario config")
+    for q in points:
+        try:
+            cfg = load_config(sweep.base, dict(q.overrides))
+            if cfg["run.from"]:
+                src, _ = parse_from(cfg["run.from"])
+                if not (src / "config.toml").is_file():
+                    raise InputError(f"run.from = {cfg['run.from']!r}: {src} is not a run directory "
+                                     f"(no config.toml)")
+        except InputError as exc:
+            raise InputError(f"{where}: point {q.id}: {exc}") from None
+        except RecursionError:
+            raise InputError(f"{where}: point {q.id}: the base config is nested too deeply") from None
+
+
 def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None = None, jobs: int = 1,
               scheduler: str | None = None, console=None, point: str | None = None, list_only: bool = False,
               point_fn: Callable[..., Any] | None = None, aggregate_only: bool = False) -> int:
@@ -67,6 +91,8 @@ def run_sweep(sweep_path: str | os.PathLike, out_dir: str | os.PathLike | None =
     out = Path(out_dir) if out_dir is not None else Path("results") / "sweeps" / sweep.name
     out = out.resolve()
     fn = point_fn if point_fn is not None else run_point
+    if not aggregate_only:
+        check_points(sweep, points if point is None else [_select_point(points, str(point))])
 
     if point is not None:
         p = _select_point(points, str(point))

@@ -69,9 +69,13 @@ def run_point(base_config: str, run_dir: str, overrides: dict[str, Any], threads
 
 
 def _clear_dir(d: Path) -> None:
+    """Start a failed or stale point afresh: everything but point.json and the lock (the caller
+    holds the directory's lock)."""
+    from drumsim.io.rundir import LOCK_NAME
+
     if d.is_dir():
         for p in d.iterdir():
-            if p.name == POINT_FILE:
+            if p.name in (POINT_FILE, LOCK_NAME):
                 continue
             if p.is_dir() and not p.is_symlink():
                 shutil.rmtree(p)
@@ -86,7 +90,23 @@ def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
     t0 = time.time()
     result = {"id": task["id"], "status": "failed", "exit_code": None, "error": None, "elapsed_s": 0.0,
               "resumed": False, "host": socket.gethostname()}
+    lock = None
     try:
+        if stop_requested():      # the sweep was stopped while this worker started: run nothing
+            result.update(status="interrupted", exit_code=EXIT_INTERRUPTED, error="stopped before it started")
+            return result
+        # the point's directory is locked before anything in it is read or cleared (one writer: a
+        # second sweep on the same directory is refused here and touches nothing); the run inside
+        # takes the same lock again (RunLock is re-entrant in this thread)
+        from drumsim.errors import InputError
+        from drumsim.io.rundir import RunLock
+
+        d.mkdir(parents=True, exist_ok=True)
+        try:
+            lock = RunLock(d).acquire()
+        except InputError as exc:
+            result.update(status="failed", exit_code=2, error=str(exc), busy=True)
+            return result
         state = point_state(d)
         if state == "done":
             result.update(status="done", skipped=True, summary=(_read_json(d / DONE_MARKER) or {}).get("summary"))
@@ -132,3 +152,16 @@ def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
                                           "error": result["error"], "host": result["host"],
                                           "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
         return result
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def stop_requested() -> bool:
+    """True when this process was asked to stop by its sweep (drumsim.sweep.pool)."""
+    import sys
+
+    from .pool import worker_stop_requested
+
+    runner = sys.modules.get("drumsim.runner")
+    return worker_stop_requested() or bool(runner is not None and runner.EXTERNAL_STOP.is_set())

@@ -19,12 +19,38 @@ def _cpu_count() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _init_pool_worker(threads: int, pids=None) -> None:
+# the pool's stop event in a worker process (set by _init_pool_worker)
+_STOP_EVENT = None
+
+
+def _watch_stop(event) -> None:
+    """In a worker: wait for the sweep's stop, then ask the run to stop (drumsim.runner.EXTERNAL_STOP),
+    whatever it is doing: a SIGINT that arrives while the run starts (compiles), before its handler
+    is installed, would be ignored and the point would run to its end."""
+    event.wait()
+    from drumsim import runner
+
+    runner.EXTERNAL_STOP.set()
+
+
+def worker_stop_requested() -> bool:
+    """True in a pool worker whose sweep was stopped."""
+    return _STOP_EVENT is not None and _STOP_EVENT.is_set()
+
+
+def _init_pool_worker(threads: int, pids=None, stop=None) -> None:
     """Process-pool initializer: Numba threads for this worker, before numba is imported; idle workers
     ignore Ctrl-C (a running point gets it through the engine's own handler and checkpoints). The
-    worker reports its pid on ``pids`` (a queue of :class:`PoolWorkers`) so that a stop can reach it."""
+    worker reports its pid on ``pids`` (a queue of :class:`PoolWorkers`) so that a stop can reach it,
+    and watches ``stop`` (the pool's event), so that a stop is not lost while a point starts."""
+    global _STOP_EVENT
     if pids is not None:
         pids.put(os.getpid())
+    if stop is not None:
+        import threading
+
+        _STOP_EVENT = stop
+        threading.Thread(target=_watch_stop, args=(stop,), daemon=True, name="drumsim-stop").start()
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
     if "numba" in sys.modules:  # imported by the re-imported __main__; lower the count instead
         with contextlib.suppress(Exception):
@@ -62,6 +88,7 @@ class PoolWorkers:
 
     def __init__(self, ctx) -> None:
         self.queue = ctx.SimpleQueue()
+        self.stop = ctx.Event()      # set on a stop: workers that start later see it too
         self._pids: set[int] = set()
 
     def live_pids(self) -> list[int]:
@@ -80,15 +107,17 @@ def new_pool(jobs: int, threads: int) -> tuple[cf.ProcessPoolExecutor, PoolWorke
     ctx = multiprocessing.get_context("spawn")
     workers = PoolWorkers(ctx)
     pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_pool_worker,
-                                  initargs=(threads, workers.queue))
+                                  initargs=(threads, workers.queue, workers.stop))
     return pool, workers
 
 
 def forward_stop(workers: PoolWorkers | None) -> None:
-    """Pass a stop to the pool's workers as SIGINT: a running point checkpoints and reports exit 75,
-    an idle worker ignores it (``_init_pool_worker``)."""
+    """Pass a stop to the pool's workers: the pool's stop event (a worker that is still starting, or
+    a point that has not yet installed its handler, sees it) and SIGINT: a running point checkpoints
+    and reports exit 75, an idle worker ignores it (``_init_pool_worker``)."""
     if workers is None:
         return
+    workers.stop.set()
     for pid in workers.live_pids():
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGINT)

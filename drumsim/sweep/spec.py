@@ -132,10 +132,16 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
         raise InputError(f"sweep file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read sweep file {path}: {_one_line(e)}") from None
+    from drumsim.config import MAX_DEPTH, _max_nesting
+
+    if _max_nesting(text) > MAX_DEPTH:
+        raise InputError(f"{where}: nests brackets {_max_nesting(text)} deep; at most {MAX_DEPTH}")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{where}: invalid TOML: {_one_line(e)}") from None
+    except RecursionError:
+        raise InputError(f"{where}: nested too deeply") from None
 
     unknown = [k for k in data if k not in ALLOWED_KEYS]
     if unknown:
