@@ -115,8 +115,8 @@ def remove_outputs(run_dir: Path) -> None:
 
 
 def interrupted_start(run_dir: Path) -> bool:
-    """True when ``run_dir`` is what a kill leaves before a fresh run's first checkpoint: a run.json
-    of drumsim with one start and no end, no checkpoint (``checkpoint.h5`` or kept), no failing
+    """True when ``run_dir`` is what a kill (or a write error) leaves before a fresh run's first
+    checkpoint: a run.json of drumsim with one start and no resume, no checkpoint (``checkpoint.h5`` or kept), no failing
     state, no analysis, a trajectory that is not final and at most the first segment. Nothing in it
     can be resumed or lost, so a fresh run (or ``--resume``) starts it again without ``--overwrite``."""
     import json
@@ -128,7 +128,7 @@ def interrupted_start(run_dir: Path) -> bool:
         return False
     segs = rec.get("segments") if isinstance(rec, dict) else None
     if not (isinstance(segs, list) and len(segs) == 1 and isinstance(segs[0], dict)
-            and segs[0].get("kind") == "start" and "exit" not in segs[0]):
+            and segs[0].get("kind") == "start"):
         return False
     for name in ("checkpoint.h5", "failed-state.h5", "analysis", "trajectory.xdmf", "trajectory-polygons.h5"):
         if os.path.lexists(run_dir / name):
@@ -181,6 +181,7 @@ def ensure_space(path, nbytes: int, what: str) -> None:
     if free < need:
         raise RunFailed(f"no space left for {what} in {d}: it needs about {need / 1e6:.1f} MB and "
                         f"{free / 1e6:.1f} MB are free")
+    need = int(nbytes) + (64 << 10)     # one file of about nbytes, and HDF5's metadata
     try:
         limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
     except (OSError, ValueError):
@@ -374,19 +375,28 @@ def _read(fd) -> str:
 def fault(point: str, path=None) -> None:
     """Fault injection for the tests (docs/RELIABILITY.md), a no-op unless the environment asks:
     ``DRUMSIM_FAULT=POINT`` SIGKILLs this process at the named step; ``DRUMSIM_FAULT=pause:POINT``
-    sleeps 3 s there (a slow start: the compile of a worker); ``DRUMSIM_FAULT=ERRNO:POINT`` (e.g.
-    ``EIO:segment``, ``EDQUOT:checkpoint``) raises that OSError there, as a failing disk would."""
+    sleeps 3 s there (a slow start: the compile of a worker); ``DRUMSIM_FAULT=ERRNO:POINT[:K]`` (e.g.
+    ``EIO:segment:2``, ``EDQUOT:checkpoint``) raises that OSError there from the K-th time on (1), as
+    a failing disk would."""
     want = os.environ.get("DRUMSIM_FAULT")
     if not want:
         return
     if want == point:
         os.kill(os.getpid(), signal.SIGKILL)
     head, _, tail = want.partition(":")
-    if tail == point and head == "pause":
+    where, _, nth = tail.partition(":")     # ERRNO:POINT:K — from the K-th time POINT is reached
+    if where != point:
+        return
+    if head == "pause":
         time.sleep(3.0)
-    elif tail == point and head.startswith("E") and hasattr(errno, head):
-        code = getattr(errno, head)
-        raise OSError(code, os.strerror(code), None if path is None else os.fspath(path))
+    elif head.startswith("E") and hasattr(errno, head):
+        _FAULT_HITS[point] = _FAULT_HITS.get(point, 0) + 1
+        if _FAULT_HITS[point] >= (int(nth) if nth.isdigit() else 1):
+            code = getattr(errno, head)
+            raise OSError(code, os.strerror(code), None if path is None else os.fspath(path))
+
+
+_FAULT_HITS: dict = {}
 
 
 CHECKPOINT = "checkpoint.h5"   # RUN/checkpoint.h5: the state --resume, --from and from_run start from

@@ -66,6 +66,6 @@ def point_state(run_dir: str | os.PathLike) -> str:
         return "failed"
     if (d / "checkpoint.h5").is_file():
         return "interrupted"
-    if d.is_dir() and any(p.name != POINT_FILE for p in d.iterdir()):
+    if d.is_dir() and any(p.name not in (POINT_FILE, ".drumsim.lock") for p in d.iterdir()):
         return "stale"
     return "new"
