@@ -34,10 +34,18 @@ from .provenance import RUN_JSON, author, build_provenance, describe, new_record
 FAILED_STATE = "failed-state.h5"
 
 
-# a stop asked from outside the run's own signal handlers: a sweep's pool worker sets it when the
-# sweep is stopped (drumsim.sweep.pool), also while the run is still starting (compiling), when a
-# SIGINT would find no handler yet and be lost
+# a stop asked from outside the run's own signal handlers (a thread of the caller may set it)
 EXTERNAL_STOP = threading.Event()
+
+
+def stop_requested() -> bool:
+    """A stop from outside: EXTERNAL_STOP, or the stop event of the sweep's pool this process works
+    for (drumsim.sweep.pool), set also while the run was still starting (compiling), when a SIGINT
+    found no handler yet and was ignored."""
+    if EXTERNAL_STOP.is_set():
+        return True
+    pool = sys.modules.get("drumsim.sweep.pool")
+    return bool(pool is not None and pool.worker_stop_requested())
 
 
 class _Signals:
@@ -50,7 +58,7 @@ class _Signals:
 
     @property
     def caught(self):
-        if self._caught is None and EXTERNAL_STOP.is_set():
+        if self._caught is None and stop_requested():
             self._caught = "SIGINT"
         return self._caught
 
@@ -389,7 +397,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             # the lock first: nothing of the run directory is read before it (a resume that read the
             # checkpoint and then waited for the owner would continue from a stale state)
             lock = RunLock(run_dir).acquire()
-            fault("pause:locked")
+            fault("locked")
             cfile = run_dir / "config.toml"
             if not (run_dir / CHECKPOINT).is_file() and interrupted_start(run_dir) and cfile.is_file():
                 restart = True       # killed before its first checkpoint: start it again, same config
@@ -418,7 +426,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         reporter = Reporter(quiet=quiet, console=console)
         if not kernels_cached():            # building the Simulation is what compiles them
             reporter.announce_compiling()
-        fault("pause:start")
+        fault("start")
         run = Run(cfg, run_dir, resume and not restart, threads, reporter.update, source=source,
                   source_spec=source_spec)   # a fresh run reads nothing of the run directory
         if not resume:
@@ -433,7 +441,7 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
                 if created:
                     shutil.rmtree(run_dir, ignore_errors=True)
                 raise
-            fault("pause:locked")
+            fault("locked")
             # under the lock: what is in the directory now
             if overwrite:
                 remove_outputs(run_dir)

@@ -71,7 +71,7 @@ def test_a_resume_that_waited_for_the_owner_reads_the_state_it_left(tmp_path, mo
     code = runner.execute_run(None, run, resume=True, quiet=True, threads=1)
     out = capsys.readouterr()
     assert code == 0, out.err
-    assert "already complete" in " ".join(out.out.split())
+    assert "already complete" in (run / "log.txt").read_text()
     assert len(after["kept"]) == 3
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == after["kept"]
     assert json.loads((run / "run.json").read_text()) == json.loads(after["record"])   # no bogus segment
@@ -154,7 +154,7 @@ def _limit_file_size(nbytes):
     return pre
 
 
-@pytest.mark.parametrize("fault", ["ulimit", "EIO:segment:2", "EDQUOT:checkpoint:2", "ENOSPC:trajectory:2"])
+@pytest.mark.parametrize("fault", ["ulimit", "EIO:segment:2", "EDQUOT:checkpoint:2", "ENOSPC:trajectory:3"])
 def test_a_write_error_is_exit_1_one_line_and_keeps_the_checkpoint(tmp_path, fault):
     run = tmp_path / "run"
     args = [DRUMSIM, "run", str(TINY), "-o", str(run), "--quiet",
@@ -298,7 +298,7 @@ def test_a_sweep_stop_while_its_workers_start_is_not_lost(tmp_path):
     ('[grid]\n"grains.shape" = ["squares", "disks"]\n[set]\n"output.contacts" = true\n',
      ["output.contacts", "disks"]),
     ('[grid]\n"grains.fill" = [0.2, 0.3]\n[set]\n"grains.n_grains" = 5\n', ["grains.fill", "grains.n_grains"]),
-    ('[set]\n"run.from" = "no/such/run"\n', ["run.from", "not a run directory"]),
+    ('seeds = [1, 2]\n[set]\n"run.from" = "no/such/run"\n', ["run.from", "not a run directory"]),
 ], ids=["base-is-itself", "contacts-disks", "fill-and-n", "missing-from"])
 def test_every_point_is_validated_before_anything_is_written(tmp_path, body, words):
     if body == "self":
@@ -321,19 +321,19 @@ def test_overwrite_removes_only_what_drumsim_wrote(tmp_path):
     (run / "analysis" / "figures" / "fig4_snapshot.png").write_bytes(b"png")
     (run / "analysis" / "notes.txt").write_text("my notes")
     (run / "analysis" / "figures" / "mine.png").write_bytes(b"my figure")
-    (run / "segments").mkdir()
-    (run / "segments" / "seg-000003.h5").write_bytes(b"old")
-    (run / "segments" / "README").write_text("mine")
+    (run / "checkpoints").mkdir()
+    (run / "checkpoints" / "checkpoint-000000003000.h5").write_bytes(b"old")
+    (run / "checkpoints" / "README").write_text("mine")
     (run / "my-script.py").write_text("print(1)")
     r = run_cli("run", TINY, "-o", run, *SHORT, "--quiet", "--overwrite")
     assert r.returncode == 0, r.stderr
     assert (run / "analysis" / "notes.txt").read_text() == "my notes"
     assert (run / "analysis" / "figures" / "mine.png").read_bytes() == b"my figure"
-    assert (run / "segments" / "README").read_text() == "mine"
+    assert (run / "checkpoints" / "README").read_text() == "mine"
     assert (run / "my-script.py").exists()
     assert not (run / "analysis" / "summary.json").exists()
     assert not (run / "analysis" / "figures" / "fig4_snapshot.png").exists()
-    assert not (run / "segments" / "seg-000003.h5").exists()
+    assert not (run / "checkpoints" / "checkpoint-000000003000.h5").exists()
 
 
 # ------------------------------------------------------------------ §8 values and nesting

@@ -159,9 +159,6 @@ def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
 
 def stop_requested() -> bool:
     """True when this process was asked to stop by its sweep (drumsim.sweep.pool)."""
-    import sys
-
     from .pool import worker_stop_requested
 
-    runner = sys.modules.get("drumsim.runner")
-    return worker_stop_requested() or bool(runner is not None and runner.EXTERNAL_STOP.is_set())
+    return worker_stop_requested()

@@ -23,40 +23,29 @@ def _cpu_count() -> int:
 _STOP_EVENT = None
 
 
-def _watch_stop(event) -> None:
-    """In a worker: wait for the sweep's stop, then ask the run to stop (drumsim.runner.EXTERNAL_STOP),
-    whatever it is doing: a SIGINT that arrives while the run starts (compiles), before its handler
-    is installed, would be ignored and the point would run to its end."""
-    event.wait()
-    from drumsim import runner
-
-    runner.EXTERNAL_STOP.set()
-
-
 def worker_stop_requested() -> bool:
-    """True in a pool worker whose sweep was stopped."""
+    """True in a pool worker whose sweep was stopped (the pool's stop event is set). The run's loop
+    asks it between chunks (drumsim.runner), so a stop is not lost while a point starts: a SIGINT
+    that arrives while the run compiles, before its handler is installed, is ignored."""
     return _STOP_EVENT is not None and _STOP_EVENT.is_set()
 
 
 def _init_pool_worker(threads: int, pids=None, stop=None) -> None:
-    """Process-pool initializer: Numba threads for this worker, before numba is imported; idle workers
-    ignore Ctrl-C (a running point gets it through the engine's own handler and checkpoints). The
-    worker reports its pid on ``pids`` (a queue of :class:`PoolWorkers`) so that a stop can reach it,
-    and watches ``stop`` (the pool's event), so that a stop is not lost while a point starts."""
+    """Process-pool initializer: idle workers ignore Ctrl-C (a running point gets it through the
+    engine's own handler and checkpoints), Numba threads for this worker before numba is imported,
+    the pool's stop event; then the worker reports its pid on ``pids`` (a queue of
+    :class:`PoolWorkers`) so that a stop can reach it: only once SIGINT is ignored, so that the
+    stop cannot kill a worker that is still starting."""
     global _STOP_EVENT
-    if pids is not None:
-        pids.put(os.getpid())
-    if stop is not None:
-        import threading
-
-        _STOP_EVENT = stop
-        threading.Thread(target=_watch_stop, args=(stop,), daemon=True, name="drumsim-stop").start()
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
     if "numba" in sys.modules:  # imported by the re-imported __main__; lower the count instead
         with contextlib.suppress(Exception):
             sys.modules["numba"].set_num_threads(min(threads, sys.modules["numba"].config.NUMBA_NUM_THREADS))
-    with contextlib.suppress(ValueError, OSError):
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _STOP_EVENT = stop
+    if pids is not None:
+        pids.put(os.getpid())
 
 
 def pool_threads(jobs: int) -> int:
