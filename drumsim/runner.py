@@ -391,6 +391,9 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         if source_spec is not None and resume:
             raise InputError("--from and --resume exclude each other: a resumed run continues from its "
                              "own checkpoint")
+        if threads is not None and (isinstance(threads, (bool, np.bool_)) or not isinstance(threads, (int, np.integer))
+                                    or not 1 <= threads <= 1024):
+            raise InputError(f"--threads {threads!r}: allowed an integer 1 … 1024")
         asked, run_dir = prepare(config_path, run_dir, overrides, resume, overwrite)
         restart = False
         if resume:

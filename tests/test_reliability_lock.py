@@ -556,3 +556,60 @@ def test_a_new_key_at_its_neutral_value_keeps_resume_working(tmp_path, monkeypat
     assert code == 0, err
     _, attrs = read_checkpoint(run)
     assert attrs["done"]
+
+
+def test_without_a_directory_lock_a_removed_lock_file_stops_the_run(tmp_path, monkeypatch):
+    """Where the file system has no flock for directories (some NFS setups), the lock file alone
+    guards the directory: the owner checks before every checkpoint that it is still the file it
+    locked, and stops (RunFailed: exit 1, the last checkpoint kept) when it is not."""
+    import errno
+    import fcntl
+
+    from drumsim.errors import RunFailed
+    from drumsim.io import rundir
+
+    real = fcntl.flock
+
+    def no_dir_locks(fd, op):
+        if os.path.isdir(f"/proc/self/fd/{fd}"):
+            raise OSError(errno.ENOLCK, "No locks available")
+        return real(fd, op)
+
+    monkeypatch.setattr(rundir.fcntl, "flock", no_dir_locks)
+    lock = rundir.RunLock(tmp_path).acquire()
+    try:
+        assert not lock.dir_locked
+        lock.verify()                                   # the file is there: nothing to say
+        (tmp_path / rundir.LOCK_NAME).unlink()
+        with pytest.raises(RunFailed, match="removed or replaced"):
+            lock.verify()
+    finally:
+        lock.release()
+
+
+def test_the_lock_is_reentrant_for_its_thread_only(tmp_path):
+    import threading
+
+    from drumsim.errors import InputError
+    from drumsim.io.rundir import RunLock
+
+    outer = RunLock(tmp_path).acquire()
+    inner = RunLock(tmp_path).acquire()                 # a sweep point's run inside the point's lock
+    inner.release()
+    assert (tmp_path / ".drumsim.lock").read_text().startswith(f"pid {os.getpid()}")   # still held
+    seen = []
+
+    def other():
+        try:
+            RunLock(tmp_path).acquire()
+            seen.append("acquired")
+        except InputError as exc:
+            seen.append(str(exc))
+
+    t = threading.Thread(target=other)
+    t.start()
+    t.join()
+    assert "in use" in seen[0] and "another thread" in seen[0]
+    outer.release()
+    assert (tmp_path / ".drumsim.lock").read_text() == ""
+    RunLock(tmp_path).acquire().release()               # free again
