@@ -461,6 +461,11 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
         elif resume:
             remove_leftovers(run_dir)
         run.lock = lock
+        if not resume:
+            # run.json is a fresh run's first file: a directory without it (a config.toml or a
+            # log.txt alone, perhaps the user's own, -o .) is never taken for an interrupted start
+            run.record = _start_record(run, resume, source)
+            _write_record(run_dir, run.record)
         run.log = reporter.log = RunLog(run_dir / LOG_NAME)
         took_over = (f"{run_dir}: took over the lock left by {lock.took_over}, which is no longer running"
                      if lock.took_over else None)
@@ -471,7 +476,8 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             reporter.message(f"{run_dir} is already complete" + (f"; {did}" if did else ""))
             code = EXIT_OK
             return code
-        run.record = _start_record(run, resume, source)
+        if resume:
+            run.record = _start_record(run, resume, source)
         seg = run.record["segments"][-1]
         if resume:
             reporter.log.write(f"==== resumed ({len(run.record['segments']) - 1}. resume) at t = {run.sim.time:.6g} s, "
@@ -489,9 +495,6 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             reporter.message(f"from {r['run']} at t = {r['time']:.6g} s (step {r['step']}): {what}; "
                              f"settling skipped")
         if not resume:
-            # run.json before config.toml: a directory with a config.toml but no run.json is never an
-            # interrupted start of drumsim's (it may be the user's own config.toml, -o .)
-            _write_record(run_dir, run.record)
             if restart:
                 reporter.message(f"{run_dir}: restarting a run that was stopped before its first checkpoint")
             atomic_write_text(run_dir / "config.toml", cfg.to_toml())
@@ -553,7 +556,9 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             run.log.write(f"exit {code}")
             run.log.close()
         if lock is not None:
-            lock.release()
+            # a command refused before it wrote anything (a --resume of a directory that holds no
+            # run) leaves no lock file behind in it
+            lock.release(discard=code == EXIT_INPUT and not existing_outputs(lock.path.parent))
 
 
 def _report(run, line: str) -> None:

@@ -215,6 +215,7 @@ class RunLock:
         self._nested = False
         self.took_over = None
         self.dir_locked = False
+        self.created = False     # this acquire created the lock file
 
     def _refuse(self, owner: str, note: str = "") -> InputError:
         return InputError(f"run directory {self.path.parent} is in use by {owner or 'another process'}{note}; "
@@ -283,8 +284,14 @@ class RunLock:
         through a symlink; the locked file must still be the one at the path (not removed or
         replaced between the open and the lock), else it is tried again."""
         for _ in range(20):
+            flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
             try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
+                try:
+                    fd = os.open(self.path, flags | os.O_EXCL, 0o644)
+                    self.created = True
+                except FileExistsError:
+                    fd = os.open(self.path, flags, 0o644)
+                    self.created = False
             except OSError as exc:
                 if exc.errno == errno.ELOOP:
                     raise InputError(f"run directory {self.path.parent}: {self.path.name} is a symbolic link; "
@@ -330,7 +337,9 @@ class RunLock:
                         f"directory lock: stopped so that no second writer shares {self.path.parent}; "
                         f"--resume continues from the last checkpoint")
 
-    def release(self) -> None:
+    def release(self, discard: bool = False) -> None:
+        """Free the lock; ``discard``: remove the lock file too when this acquire created it (a
+        command refused before it wrote anything leaves the directory as it found it)."""
         if self._key is None:
             return
         with _HELD_GUARD:
@@ -348,6 +357,8 @@ class RunLock:
             if self._fd is not None:
                 if self._same_file(self._fd):
                     os.ftruncate(self._fd, 0)     # an empty lock file: nobody owns the directory
+                    if discard and self.created:
+                        os.unlink(self.path)      # while still locked: a waiter re-checks the inode
                 fcntl.lockf(self._fd, fcntl.LOCK_UN)
         finally:
             if self._fd is not None:
