@@ -429,6 +429,20 @@ def test_too_many_observable_rows_are_refused_before_allocation(tmp_path, finish
     one_line_error(r, 2, "omega", "rows")
 
 
+def test_more_rows_than_the_schedule_can_write_are_refused(tmp_path, finished):
+    """The bound follows the run's own config.toml: 4 × the samples its schedule writes, plus 10⁴."""
+    run = copy_run(finished, tmp_path / "run")
+    n = 200_000                                    # tiny writes about 100 samples
+    with h5py.File(run / "trajectory.h5", "r+") as f:
+        g = f["observables/omega"]
+        for sub in ("value", "time", "step"):
+            dtype = g[sub].dtype
+            del g[sub]
+            g.create_dataset(sub, shape=(n,), dtype=dtype)
+    r = run_cli("analyze", run, "--no-figures")
+    one_line_error(r, 2, "omega", "200000 rows", "schedule")
+
+
 def test_a_series_shorter_than_its_clock_is_refused(tmp_path, finished):
     run = copy_run(finished, tmp_path / "run")
     with h5py.File(run / "trajectory.h5", "r+") as f:

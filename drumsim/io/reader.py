@@ -138,11 +138,12 @@ MAX_BODIES = 6_000_000
 MAX_ROWS = 100_000_000
 
 
-def _rows(path: Path, ds, limit: int = MAX_ROWS) -> int:
+def _rows(path: Path, ds, limit: int = MAX_ROWS, what: str = "rows") -> int:
     """The declared length of a dataset read whole, refused above ``limit`` before any allocation."""
     n = ds.shape[0] if ds.shape else 1
     if n > limit:
-        raise InputError(f"{path}: {ds.name} declares {n} rows; at most {limit} (a damaged or crafted file)")
+        extra = "" if limit == MAX_ROWS else f" (4 × the {what} its config's schedule can write, and 10⁴)"
+        raise InputError(f"{path}: {ds.name} declares {n} rows; at most {limit}{extra}: a damaged or crafted file")
     return n
 
 
@@ -206,6 +207,7 @@ class RunData:
         self._check_virtual_sources()
 
         pb = f["particles/bodies"]
+        max_samples, max_frames = self._row_limits()
         _rows(path, pb["mass"], MAX_BODIES)
         mass = np.asarray(_read(path, pb["mass"]), dtype=float)
         N = mass.size
@@ -240,7 +242,7 @@ class RunData:
                 if sub not in pb[name]:
                     raise InputError(f"{path}: not a drumsim trajectory "
                                      f"(missing /particles/bodies/{name}/{sub})")
-        T = min(lengths + [_rows(path, pb["position/time"])])
+        T = min(lengths + [_rows(path, pb["position/time"], max_frames, "frames")])
         self.n_frames = T
         self.frame_time = np.asarray(_read(path, pb["position/time"], slice(0, T)), dtype=float)
         if "step" in pb["position"]:
@@ -261,7 +263,7 @@ class RunData:
                 continue
             # declared lengths first (a crafted file must not make us allocate terabytes), and one
             # clock for the value: a series shorter or longer than its own clock is damaged
-            lens = {sub: _rows(path, g[sub]) for sub in ("value", "time", "step") if sub in g}
+            lens = {sub: _rows(path, g[sub], max_samples, "samples") for sub in ("value", "time", "step") if sub in g}
             if len(set(lens.values())) > 1:
                 raise InputError(f"{path}: /observables/{name}: " + ", ".join(f"{k} has {v} rows" for k, v in lens.items())
                                  + "; a series and its clock have one length")
@@ -353,6 +355,27 @@ class RunData:
         self.grain_size = np.sqrt(np.add.reduceat(area, self._grain_starts)) if G else np.zeros(0)
         self.grain_species = species[self._grain_order][self._grain_starts] if G else \
             np.zeros(0, dtype=np.int64)
+
+    def _row_limits(self) -> tuple[int, int]:
+        """(samples, frames): 4 × what the schedule of the run's config.toml can write, plus 10⁴,
+        at most MAX_ROWS; MAX_ROWS where the config cannot tell (missing, old, not valid)."""
+        try:
+            from drumsim.config import config_from_text
+            from drumsim.schedule import build_schedule, total_steps
+
+            cfile = self.run_dir / "config.toml"
+            if not cfile.is_file() or cfile.stat().st_size > 1 << 20:
+                return MAX_ROWS, MAX_ROWS
+            cfg = config_from_text(cfile.read_text(encoding="utf-8"))
+            steps = total_steps(build_schedule(cfg))
+            dt = cfg["time.dt"]
+            out = []
+            for key in ("output.sample_interval", "output.frame_interval"):
+                every = max(1, int(round(cfg[key] / dt)))
+                out.append(int(min(MAX_ROWS, 4 * (steps // every + 2) + 10_000)))
+            return out[0], out[1]
+        except Exception:  # noqa: BLE001 - a bound only: the checks below still run
+            return MAX_ROWS, MAX_ROWS
 
     def _check_virtual_sources(self):
         """Frames of a running job live in segment files behind virtual datasets; a missing segment

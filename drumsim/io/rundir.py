@@ -235,6 +235,7 @@ class RunLock:
                     raise self._refuse(f"pid {os.getpid()} (another thread of this process)")
                 held[1] += 1
                 self._key, self._nested = key, True
+                self.took_over = held[2]     # the outer acquire's takeover, reported by the run
                 return self
         # the directory itself first: a lock file removed by hand cannot let a second writer in
         try:
@@ -266,7 +267,7 @@ class RunLock:
         os.pwrite(fd, me.encode(), 0)
         os.fsync(fd)
         with _HELD_GUARD:
-            _HELD[key] = [threading.get_ident(), 1]
+            _HELD[key] = [threading.get_ident(), 1, self.took_over]
         return self
 
     def _peek_owner(self) -> str:
