@@ -282,7 +282,7 @@ def _check_run_dir(run_dir: Path):
 
 def prepare(config_path, run_dir, overrides: dict, resume: bool, overwrite: bool = False) -> tuple[Config | None, Path]:
     """Validate everything that can be validated before the run directory is locked; nothing in the
-    run directory is read here (that waits for the lock: ``resume_config``, ``claim``). Returns the
+    run directory is read here (that waits for the lock: ``resume_config``, ``execute_run``). Returns the
     config asked for (for ``--resume``: the CONFIG and ``--set`` to compare, or None) and the path."""
     run_dir = Path(run_dir)
     _check_run_dir(run_dir)
@@ -400,7 +400,6 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
             # the lock first: nothing of the run directory is read before it (a resume that read the
             # checkpoint and then waited for the owner would continue from a stale state)
             lock = RunLock(run_dir).acquire()
-            fault("locked")
             cfile = run_dir / "config.toml"
             if not (run_dir / CHECKPOINT).is_file() and interrupted_start(run_dir) and cfile.is_file():
                 restart = True       # killed before its first checkpoint: start it again, same config
@@ -444,7 +443,6 @@ def execute_run(config_path, run_dir, overrides=None, resume=False, quiet=False,
                 if created:
                     shutil.rmtree(run_dir, ignore_errors=True)
                 raise
-            fault("locked")
             # under the lock: what is in the directory now
             if overwrite:
                 remove_outputs(run_dir)
