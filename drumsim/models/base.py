@@ -308,6 +308,10 @@ class Stepper:
         return float(np.sqrt(vx * vx + vy * vy).max()) / self.dt if gm.size else 0.0
 
     # ---------------------------------------------------------------- checkpoints
+    def checkpoint_expect(self) -> dict:
+        """The shapes of ``checkpoint_arrays`` (entries may be ``range``s of allowed lengths)."""
+        return {k: np.shape(v) for k, v in self.checkpoint_arrays().items()}
+
     def checkpoint_units(self) -> dict:
         """The unit (CGS) of each array of ``checkpoint_arrays``."""
         return {"gear": "cm, rad (scaled derivatives dt^k/k! d^k/dt^k)", "clock": "rad", "nl_ref": "cm",

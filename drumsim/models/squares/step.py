@@ -109,6 +109,12 @@ class SquaresStepper(Stepper):
             units["contact_history"] = "cm"
         return units
 
+    def checkpoint_expect(self) -> dict:
+        shapes = super().checkpoint_expect()
+        if self.frictional:   # one row per listed pair: up to the list's capacity
+            shapes["contact_history"] = (range(len(self.nb.pairs) + 1), 2)
+        return shapes
+
     def checkpoint_arrays(self) -> dict:
         arrays = super().checkpoint_arrays()
         if self.frictional:
