@@ -503,12 +503,12 @@ def test_run_point_calls_execute_run_and_analyze_run(tmp_path, monkeypatch):
     con = quiet_console()[0]
     assert sw.run_sweep(p, out, jobs=1, console=con) == 75  # the engine was interrupted
     assert calls["run"][0]["resume"] is False
-    assert calls["run"][0]["threads"] == sw._cpu_count()
+    assert calls["run"][0]["threads"] is None     # the point's own run.threads (issue 22)
     assert calls["run"][0]["overrides"] == {"grains.fill": 0.3, "seed": 7}
     assert calls["run"][0]["config"] == str((tmp_path / "base.toml").resolve())
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")  # in this process: never more than numba allows
     assert sw.run_sweep(p, out, console=con) == 1  # resumed, run done, analysis failed
-    assert calls["run"][1]["threads"] == 1
+    assert calls["run"][1]["threads"] is None
     assert calls["run"][1]["resume"] is True
     assert calls["analyze"] == 1
     fail_analysis[0] = False
@@ -531,13 +531,13 @@ def test_process_pool_sets_numba_threads_before_import(tmp_path):
     rc = sw.run_sweep(p, out, jobs=2, console=quiet_console()[0], point_fn=file_point_fn)
     assert os.environ.get("NUMBA_NUM_THREADS") == env_before  # the parent's environment is restored
     assert rc == 0
-    want = max(1, sw._cpu_count() // 2)
+    want = sw._cpu_count()
     ran = [json.loads(f.read_text()) for f in sorted(out.glob("points/*/ran.json"))]
     assert len(ran) == 4
     for r in ran:
-        assert r["threads"] == want
+        assert r["threads"] is None           # every point on its own run.threads, whatever -j
         assert r["env"] == str(want)
-        assert r["numba_threads"] == want  # numba saw the env var at its import
+        assert r["numba_threads"] == want  # numba saw the env var at its import: every core a point may ask for
         assert r["quiet"] is True
     assert len({r["pid"] for r in ran}) == 2 and os.getpid() not in {r["pid"] for r in ran}
     # two at a time: the second point started before the first one finished
@@ -628,7 +628,7 @@ def test_dask_cluster_on_loopback(tmp_path, monkeypatch):
     ran = [json.loads(f.read_text()) for f in out.glob("points/*/ran.json")]
     assert len(ran) == 4
     assert os.getpid() not in {r["pid"] for r in ran}
-    assert {r["threads"] for r in ran} == {max(1, sw._cpu_count() // 2)}  # cores per task slot
+    assert {r["threads"] for r in ran} == {None}  # the points' own run.threads
     rows = {(r["grains.fill"], r["seed"]): r for r in read_csv(out / "summary.csv")}
     assert rows[("0.4", "2")]["status"] == "failed" and "boom" in rows[("0.4", "2")]["error"]
     for k in [("0.3", "1"), ("0.3", "2"), ("0.4", "1")]:
@@ -860,3 +860,29 @@ def test_smoke_sweep_on_the_real_engine(tmp_path):
         assert (out / "figures" / f"{key}_vs_{s.plot.x}.png").exists()
     # a rerun has nothing to do
     assert sw.run_sweep(smoke, out, console=quiet_console()[0]) == 0
+
+
+def test_a_points_result_does_not_depend_on_jobs(tmp_path):
+    """The same real sweep (two tiny points) with -j 1 and -j 2: every point runs on its own
+    run.threads, so the final states are the same bits (before, -j 1 gave each point every core and
+    the parallel kernels, -j 2 half of them)."""
+    import h5py
+    import numpy as np
+
+    tiny = Path(__file__).resolve().parents[1] / "configs" / "tiny.toml"
+    body = (f'base = "{tiny}"\nseeds = [1, 2]\n[set]\n"schedule.stage_time" = 0.01\n'
+            '"schedule.settle_time" = 0.01\n"schedule.relax_time" = 0.005\n')
+    states = {}
+    for jobs in (1, 2):
+        p = write_sweep(tmp_path, body, name=f"j{jobs}.toml")
+        out = tmp_path / f"out{jobs}"
+        assert sw.run_sweep(p, out, jobs=jobs, console=quiet_console()[0]) == 0
+        for ck in sorted(out.glob("points/*/checkpoint.h5")):
+            with h5py.File(ck, "r") as f:
+                states[(jobs, ck.parent.name)] = (f["gear"][...], bool(f.attrs["parallel"]))
+    names = sorted({n for _, n in states})
+    assert len(names) == 2
+    for n in names:
+        (g1, p1), (g2, p2) = states[(1, n)], states[(2, n)]
+        assert p1 is False and p2 is False        # run.threads = 1: the serial path under both
+        assert np.array_equal(g1.view(np.uint64), g2.view(np.uint64)), n

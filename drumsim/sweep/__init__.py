@@ -15,9 +15,10 @@ The command line (wired in ``drumsim/cli.py``) is::
 ``-o DIR``
     output directory, default ``results/sweeps/<name>`` (``name`` from the sweep file, else its stem).
 ``-j N``
-    run N points at once in a local process pool (spawned workers, each with
-    ``max(1, cores // N)`` Numba threads, set through ``NUMBA_NUM_THREADS`` before numba is imported;
-    cores = this process's CPU affinity, i.e. ``os.cpu_count()`` unless restricted). ``-j 1``
+    run N points at once in a local process pool (spawned workers). Every point runs on its own
+    config's ``run.threads`` (1 by default: the serial path), whatever N and the machine, so that a
+    point's result does not depend on how the sweep was spread; ``NUMBA_NUM_THREADS`` of the
+    workers is the cores (this process's CPU affinity), the most a point may ask for. ``-j 1``
     (default) runs the points one after the other in this process.
 ``--scheduler ADDR``
     run the points on a Dask distributed cluster (``tcp://HOST:PORT``); needs the ``dask`` extra and

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
-import os
 import signal
 import threading
 from typing import Callable
@@ -36,11 +35,12 @@ class _Backend:
         self.jobs = jobs
         self.scheduler = scheduler
         self.client = None
-        self.threads: int | None = pool_threads(jobs) if kind in ("inline", "pool") else None
-        if kind == "inline":  # numba is (or will be) imported here: stay within its NUMBA_NUM_THREADS
-            env = os.environ.get("NUMBA_NUM_THREADS", "").strip()
-            if env.isdigit() and int(env) > 0:
-                self.threads = min(self.threads, int(env))
+        # each point runs on its own config's run.threads (1 by default: the serial path), whatever
+        # -j and the machine: a point's round-off, hence its result, must not depend on how the
+        # sweep was spread (issue 22). The pool's workers may use every core (NUMBA_NUM_THREADS);
+        # a point with run.threads > 1 under -j > 1 shares them (the sweep says so).
+        self.threads: int | None = None
+        self.worker_threads = pool_threads(1)
         self.quiet = kind != "inline"
         self.max_in_flight = jobs if kind != "dask" else 1 << 30
         self._env = None
@@ -50,7 +50,7 @@ class _Backend:
         if self.kind == "dask":
             return f"Dask scheduler {self.scheduler}"
         if self.kind == "pool":
-            return f"{self.jobs} local processes × {self.threads} Numba threads"
+            return f"{self.jobs} local processes, each point on its run.threads Numba threads"
         return "this process"
 
     def new_executor(self) -> cf.Executor:
@@ -58,11 +58,11 @@ class _Backend:
             return _InlineExecutor()
         if self.kind == "pool":
             if self._env is None:  # children inherit it even if __main__ imports numba before the initializer
-                self._env = _environ(NUMBA_NUM_THREADS=str(self.threads))
+                self._env = _environ(NUMBA_NUM_THREADS=str(self.worker_threads))
                 self._env.__enter__()
             if self.workers is not None:
                 self.workers.close()
-            executor, self.workers = new_pool(self.jobs, self.threads)
+            executor, self.workers = new_pool(self.jobs, self.worker_threads)
             return executor
         return self.client.get_executor(pure=False)
 

@@ -13,7 +13,6 @@ from typing import Any, Callable
 
 from drumsim.errors import EXIT_INTERRUPTED, EXIT_NAMES, EXIT_OK
 
-from .dask_backend import _dask_threads
 from .files import (
     DONE_MARKER,
     ERROR_LOG,
@@ -121,9 +120,7 @@ def _execute_point(point_fn: Callable[..., Any], task: dict) -> dict:
             (d / ERROR_LOG).unlink()
         _write_json(d / STATUS_FILE, {"status": "running", "host": result["host"], "pid": os.getpid(),
                                       "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "resume": resume})
-        threads = task.get("threads")
-        if threads is None:
-            threads = _dask_threads()
+        threads = task.get("threads")      # None: the point's run.threads
         out = point_fn(task["base"], str(d), dict(task["overrides"]), threads, resume=resume,
                        quiet=task.get("quiet", True))
         if isinstance(out, bool) or (isinstance(out, int) and out != EXIT_OK):
