@@ -12,11 +12,13 @@
 #   make transition-tables # its tables and Figs. 7 and 9 from finished points
 #   make disks-study       # the disks' angle against μ, damping, geometry (docs/FIDELITY.md §5; ~40 min, plus
 #                          # about an hour for the D = 8 cm points of disks-geometry)
+#   make friction-study    # the frictional law's ablation (docs/FIDELITY.md §6; ~1 h of both cores)
+#   make friction-tables   # its tables and figures from finished points
 
 FIDELITY_SWEEPS := density protocol n500 sigma-gamma sigma-wall sigma-fill
 FIDELITY_JOBS ?= 2
 
-.PHONY: fidelity fidelity-runs fidelity-tables large paper-dt restitution restitution-wall transition transition-tables disks-study
+.PHONY: fidelity fidelity-runs fidelity-tables large paper-dt restitution restitution-wall transition transition-tables disks-study friction-study friction-tables
 
 fidelity: fidelity-runs
 	$(MAKE) fidelity-tables
@@ -62,6 +64,16 @@ transition-tables: $(STAMP)
 	  --out results/transition/n500
 	$(PY) scripts/transition_study.py results/sweeps/transition-low --group drum.wall_per_link --reanalyze \
 	  --out results/transition/low
+
+# The frictional contact law (docs/FIDELITY.md §6): μ and the damping in D = 4 cm, two cases in D = 8 cm
+FRICTION_SWEEPS := friction-ablation friction-large
+
+friction-study: $(STAMP)
+	for s in $(FRICTION_SWEEPS); do $(DRUMSIM) sweep configs/sweeps/$$s.toml -j $(FIDELITY_JOBS) || exit $$?; done
+	$(MAKE) friction-tables
+
+friction-tables: $(STAMP)
+	$(PY) scripts/friction_study.py --sweeps results/sweeps
 
 DISKS_SWEEPS := disks-mu disks-damping disks-geometry
 

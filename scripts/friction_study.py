@@ -170,12 +170,15 @@ def figures(table: dict, e_of: dict) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     names = [label(c, e_of).replace(", D = 4 cm", "") for c in small]
     x = np.arange(len(small))
-    for a, key, title in ((ax[0], "theta_c", "θ_c (°)"), (ax[1], "swing", "θ swing inside a stage (°)")):
+    for a, key, title in ((ax[0], "theta_c", "θ_c (°)"), (ax[1], "swing", "θ swing in a stage: std of θ_COM (°)")):
         m = [r[key][0] for r in small.values()]
         e = [r[key][1] or 0.0 for r in small.values()]
         a.errorbar(x, m, yerr=e, fmt="o", capsize=3)
         a.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
         a.set_ylabel(title)
+        if key == "theta_c":
+            a.axhline(22.3, ls="--", color="k", lw=0.8, label="the paper, 22.3°")
+            a.legend(fontsize=8)
     fig.suptitle("4 cm drum, 187 grains, 3 seeds (mean ± s.e.)")
     fig.tight_layout()
     fig.savefig(FIG / "friction_theta.png", dpi=120)
