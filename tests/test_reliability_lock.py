@@ -544,14 +544,31 @@ def test_with_overrides_applies_the_fill_and_n_grains_rule():
 # ------------------------------------------------------------------ §10 an upgrade keeps resume
 
 def test_the_config_hash_of_existing_runs_is_unchanged():
-    """The hash rule leaves today's hashes as they were (every checkpoint written so far matches)."""
+    """The hash rule leaves the hashes written so far as they were: the resolved tiny and paper
+    configs hash to what drumsim at c7c696a (2026-12-20, before the frictional law's keys, which
+    are neutral at their defaults) wrote into its checkpoints; and without keys at a neutral value
+    run_toml is the plain dump of every key but [analysis]."""
     import tomli_w
 
-    from drumsim.config import ANALYSIS_SECTIONS, load_config
+    from drumsim.config import ANALYSIS_SECTIONS, FRICTIONAL_KEYS, KEYS, load_config
+    from drumsim.io.rundir import config_hash
+    from drumsim.stability import resolve
 
+    written = {"tiny.toml": "9b1fe5eda2746433", "paper.toml": "b86a878bde38f3ff"}
+    for name, h in written.items():
+        assert config_hash(resolve(load_config(TINY.parent / name)).run_toml()) == h, name
+    neutral = {k for k, key in KEYS.items() if key.has_neutral}
+    assert neutral == set(FRICTIONAL_KEYS) | {"contact.law"}
     cfg = load_config(TINY)
-    old = tomli_w.dumps({k: v for k, v in cfg.as_dict().items() if k not in ANALYSIS_SECTIONS})
-    assert cfg.run_toml() == old
+    flat = {k: v for k, v in cfg.flat().items() if k not in neutral and k.split(".")[0] not in ANALYSIS_SECTIONS}
+    nested: dict = {}
+    for dotted, v in flat.items():
+        d = nested
+        *head, last = dotted.split(".")
+        for part in head:
+            d = d.setdefault(part, {})
+        d[last] = v
+    assert cfg.run_toml() == tomli_w.dumps(nested)
 
 
 def test_a_new_key_at_its_neutral_value_keeps_resume_working(tmp_path, monkeypatch, capsys):
