@@ -8,28 +8,18 @@ import math
 import numpy as np
 import pytest
 
-from conftest import TINY, free_sim, grain_layout, kinetic_energy, random_triangle
+from conftest import TINY, free_sim, grain_layout, kinetic_energy
 from drumsim.config import load_config
 from drumsim.errors import InputError
 from drumsim.models.common import constants as K
 from drumsim.models.squares.contact import contact_force_xy
 from drumsim.models.squares.friction import frictional_force_xy
 from drumsim.simulation import Simulation
+from test_contacts import random_pairs as overlapping_pairs
 
 Y = 2.0e7
 FRIC = {"contact.law": "frictional", "contact.friction": 0.3, "contact.tangential_stiffness": 5e5,
         "contact.tangential_damping": 2.0, "contact.damping": 1000.0}
-
-
-def overlapping_pairs(rng, n, scale=0.1):
-    from conftest import shapely_area
-    out = []
-    while len(out) < n:
-        A = random_triangle(rng, scale, min_area_ratio=0.03) + rng.uniform(-2, 2, 2)
-        B = random_triangle(rng, scale, min_area_ratio=0.03) + A.mean(axis=0) + rng.normal(size=2) * 0.5 * scale
-        if shapely_area(A, B) > 1e-6 * scale * scale:
-            out.append((A, B))
-    return out
 
 
 def fric(A, B, dv=(0.0, 0.0), wa=0.0, wb=0.0, h=(0.0, 0.0), gn=0.0, mu=0.0, kt=0.0, gt=0.0, dt=1e-5, size=0.1):
