@@ -64,7 +64,7 @@ def restitution(damping: float, speed: float = 10.0, P: float = 0.15, friction: 
         sel = g == k
         c = pos[sel].mean(axis=0)
         pos[sel] += np.array([cx, 0.0]) - c
-        ang[sel] = 0.0 + (ang[sel] - ang[sel][0]) * 0   # all triangles of a grain share its angle
+        ang[sel] = 0.0   # every triangle of a grain carries the grain's angle: the grain unturned
         vel[sel] = (v, 0.0)
     sim.set_state(position=pos, angle=ang, velocity=vel, angular_velocity=np.zeros(sim.n))
     m = sim.bodies.mass

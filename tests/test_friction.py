@@ -113,6 +113,46 @@ def test_the_tangential_force_opposes_sliding_and_the_spring_stores_the_slip():
         np.testing.assert_allclose(out[0] * t[0] + out[1] * t[1], -5e5 * 0.02 * dt, rtol=1e-9)
 
 
+def test_the_damping_is_gamma_times_the_front_length_times_the_approach_speed():
+    """Hand-computed against shapely: F_n − Y·Q = γ_n·L·w for b approaching a at speed w along −n,
+    with L = |chord| the overlap front (the gradient of Q). A factor or the front's length wrong
+    fails here, which the sign test alone would not catch."""
+    from conftest import shapely_reference
+    rng = np.random.default_rng(19)
+    checked = 0
+    for A, B in overlapping_pairs(rng, 60):
+        q, _, ncross, chord = shapely_reference(A, B)
+        if ncross != 2:
+            continue
+        n, _ = normal_and_tangent(A, B)
+        w = 0.01
+        fbx, fby, *_ = fric(A, B, dv=-w * n, gn=100.0)
+        fn = fbx * n[0] + fby * n[1]
+        np.testing.assert_allclose(fn - Y * paper(A, B)[4], 100.0 * np.linalg.norm(chord) * w, rtol=1e-6)
+        checked += 1
+    assert checked > 10
+
+
+@pytest.mark.parametrize("which", ["a", "b"])
+def test_a_spin_enters_the_sliding_velocity_at_the_overlap_centroid(which):
+    """Only one triangle spins, at ω: the velocity of b relative to a at the overlap centroid c is
+    +ω ẑ×(c − x_b) (b spins) or −ω ẑ×(c − x_a) (a spins), and a purely viscous tangential force is
+    −γ_t times its tangential part (c from shapely). A wrong sign or lever arm of a spin fails."""
+    from conftest import shapely_reference
+    rng = np.random.default_rng(23)
+    omega, gt = 7.0, 3.0
+    for A, B in overlapping_pairs(rng, 40):
+        _, c, _, _ = shapely_reference(A, B)
+        n, t = normal_and_tangent(A, B)
+        x = (B if which == "b" else A).mean(axis=0)
+        r = c - x
+        u = omega * np.array([-r[1], r[0]]) * (1.0 if which == "b" else -1.0)
+        spins = {"wb": omega} if which == "b" else {"wa": omega}
+        fbx, fby, *_ = fric(A, B, mu=100.0, gt=gt, **spins)
+        ft = fbx * t[0] + fby * t[1]
+        np.testing.assert_allclose(ft, -gt * float(u @ t), rtol=1e-6, atol=1e-9 * gt * omega * 0.1)
+
+
 def test_the_history_is_turned_onto_the_tangent_and_truncated_at_the_limit():
     rng = np.random.default_rng(17)
     for A, B in overlapping_pairs(rng, 50):
