@@ -69,6 +69,23 @@ def correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i):
                 gear[k, i, d] += coef[k] * delta
 
 
+@njit(cache=True, inline="always")
+def predict_body(gear, i):
+    """``predict`` for body i alone (the parallel step runs it after the corrector, per body)."""
+    for d in range(3):
+        r0 = gear[0, i, d]
+        r1 = gear[1, i, d]
+        r2 = gear[2, i, d]
+        r3 = gear[3, i, d]
+        r4 = gear[4, i, d]
+        r5 = gear[5, i, d]
+        gear[0, i, d] = r0 + r1 + r2 + r3 + r4 + r5
+        gear[1, i, d] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
+        gear[2, i, d] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
+        gear[3, i, d] = r3 + 4.0 * r4 + 10.0 * r5
+        gear[4, i, d] = r4 + 5.0 * r5
+
+
 @njit(cache=True)
 def correct(gear, force, inv_mass, inv_inertia, half_dt2, coef):
     """Correct every body with inverse mass ≠ 0 from force [N, 3] (dyn, dyn·cm) at the predicted state."""
@@ -81,6 +98,89 @@ def correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef):
     """``correct`` over Numba's threads."""
     for i in prange(gear.shape[1]):
         correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
+
+
+@njit(cache=True)
+def fill_inverse_masses(inv_mass, inv_inertia, im3):
+    """im3 [2, N, 3] for the flat kernels below: row 0 the inverse mass of each coordinate (1/m, 1/m,
+    1/J; 1/g and 1/(g·cm²)), row 1 1.0 where the body is corrected (inverse mass ≠ 0; a driven body
+    is not), else 0.0. The same choice as ``correct_body`` makes per body, written once per call so
+    that the per-step loops run over contiguous coordinates."""
+    for i in range(inv_mass.shape[0]):
+        on = 1.0 if inv_mass[i] != 0.0 else 0.0
+        for d in range(3):
+            im3[0, i, d] = inv_inertia[i] if d == 2 else inv_mass[i]
+            im3[1, i, d] = on
+
+
+@njit(cache=True, inline="always")
+def _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5):
+    """The corrected stack of coordinate j of g [6, 3N] (as ``correct_body``: r_k + c_k·Δ, bit for
+    bit), or the stack unchanged where on[j] == 0; a select, not a branch, so the loop vectorises."""
+    r0 = g[0, j]
+    r1 = g[1, j]
+    r2 = g[2, j]
+    r3 = g[3, j]
+    r4 = g[4, j]
+    r5 = g[5, j]
+    delta = half_dt2 * f[j] * inv[j] - r2
+    sel = on[j] != 0.0
+    return (r0 + c0 * delta if sel else r0, r1 + c1 * delta if sel else r1, r2 + c2 * delta if sel else r2,
+            r3 + c3 * delta if sel else r3, r4 + c4 * delta if sel else r4, r5 + c5 * delta if sel else r5)
+
+
+@njit(cache=True, inline="always")
+def _predict_store(g, j, r0, r1, r2, r3, r4, r5):
+    """The Taylor prediction of one coordinate's stack (as ``predict``, bit for bit) into g [6, 3N]."""
+    g[0, j] = r0 + r1 + r2 + r3 + r4 + r5
+    g[1, j] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
+    g[2, j] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
+    g[3, j] = r3 + 4.0 * r4 + 10.0 * r5
+    g[4, j] = r4 + 5.0 * r5
+    g[5, j] = r5
+
+
+@njit(cache=True)
+def predict_flat(gear):
+    """``predict``, bit for bit, as one loop over the 3N coordinates (vectorises)."""
+    n3 = gear.shape[1] * 3
+    g = gear.reshape((6, n3))
+    for j in range(n3):
+        _predict_store(g, j, g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j])
+
+
+@njit(cache=True)
+def correct_flat(gear, force, im3, half_dt2, coef):
+    """``correct``, bit for bit, as one loop over the 3N coordinates; im3 from fill_inverse_masses."""
+    n3 = gear.shape[1] * 3
+    g = gear.reshape((6, n3))
+    f = force.reshape(n3)
+    inv = im3[0].reshape(n3)
+    on = im3[1].reshape(n3)
+    c0, c1, c2, c3, c4, c5 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    for j in range(n3):
+        r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
+        g[0, j] = r0
+        g[1, j] = r1
+        g[2, j] = r2
+        g[3, j] = r3
+        g[4, j] = r4
+        g[5, j] = r5
+
+
+@njit(cache=True)
+def correct_predict(gear, force, im3, half_dt2, coef):
+    """``correct`` of this step and ``predict`` of the next in one pass over the stack (each value
+    read and written once instead of twice), bit for bit the two calls in a row."""
+    n3 = gear.shape[1] * 3
+    g = gear.reshape((6, n3))
+    f = force.reshape(n3)
+    inv = im3[0].reshape(n3)
+    on = im3[1].reshape(n3)
+    c0, c1, c2, c3, c4, c5 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    for j in range(n3):
+        r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
+        _predict_store(g, j, r0, r1, r2, r3, r4, r5)
 
 
 @njit(cache=True)

@@ -1,6 +1,7 @@
-"""Frozen copies of kernels as they were before a speed change (issue #10), for the tests that hold
-the new paths to the old ones: equal bit for bit where the change is a pure reordering of work,
-within 1e-12 relative where the summation order changed. Not imported by drumsim."""
+"""Frozen copies of kernels as they were before a speed change (issues #10 and #22), for the tests
+that hold the new paths to the old ones: equal bit for bit where the change is a pure reordering of
+work or leaves out work whose result is exactly zero, within 1e-12 relative where the summation
+order changed. Not imported by drumsim."""
 
 from numba import njit
 
@@ -8,7 +9,8 @@ from drumsim.models.squares import engine as E
 from drumsim.models.common import constants as K
 from drumsim.models.squares.beams import link_forces_soa
 from drumsim.models.squares.contact import SOA_CHUNK, SOA_STRIDE, contact_forces_soa
-from drumsim.integrate import correct_parallel, predict_parallel
+from drumsim.models.squares.friction import frictional_forces_soa
+from drumsim.integrate import correct, correct_parallel, predict, predict_parallel
 
 
 @njit(cache=True)
@@ -113,4 +115,68 @@ def advance_parallel_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, s
         E.links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
         E.gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
         correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+    return K.STATUS_OK
+
+
+@njit(cache=True)
+def pairs_scatter_frictional_old(pairs, npairs, gear, wv, box, size, prm, cand, X, R, force, hist):
+    """engine.pairs_scatter_frictional before issue #22 (the box test alone, branchy gather)."""
+    C = SOA_STRIDE
+    inv_dt = 1.0 / prm[K.P_DT]
+    for lo in range(0, npairs, SOA_CHUNK):
+        hi = min(lo + SOA_CHUNK, npairs)
+        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand[0], X[0])
+        E._gather_motion(X[0], m, pairs, cand[0], gear, inv_dt, hist)
+        for k in range(lo, hi):
+            hist[k, 0] = 0.0
+            hist[k, 1] = 0.0
+        frictional_forces_soa(m, X[0], prm[K.P_Y], prm[K.P_CDAMP], prm[K.P_MU], prm[K.P_KT], prm[K.P_GT],
+                              prm[K.P_DT], R[0])
+        for i in range(m):
+            k = cand[0, i]
+            a = pairs[k, 0]
+            b = pairs[k, 1]
+            fbx = R[0, i]
+            fby = R[0, C + i]
+            force[a, 0] -= fbx
+            force[a, 1] -= fby
+            force[a, 2] += R[0, 2 * C + i]
+            force[b, 0] += fbx
+            force[b, 1] += fby
+            force[b, 2] += R[0, 3 * C + i]
+            hist[k, 0] = R[0, 7 * C + i]
+            hist[k, 1] = R[0, 8 * C + i]
+
+
+@njit(cache=True)
+def advance_serial_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, driven, drive_ref,
+                       link_ij, link_blk, pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next,
+                       cell_tmp, wv, box, trig, cand, pX, pR, lX, lR, force, prm, clock, coef, hist, pairs_old,
+                       hist_old):
+    """engine.advance_serial before issue #22: predict and correct as two passes, the pairs' box
+    test alone (no diagonals)."""
+    dt = prm[K.P_DT]
+    inv_dt = 1.0 / dt
+    half_dt2 = 0.5 * dt * dt
+    omega = prm[K.P_OMEGA]
+    paper = prm[K.P_LAW] == K.CONTACT_PAPER
+    for _ in range(nsteps):
+        predict(gear)
+        clock[0] += omega * dt
+        E.drive_all(gear, driven, drive_ref, clock[0], omega, dt)
+        if paper:
+            st = E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                                 cell_start, cell_next, cell_tmp, False, False)
+        else:
+            st = E.maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                                         cell_start, cell_next, cell_tmp, False, False, hist, pairs_old, hist_old)
+        if st != K.STATUS_OK:
+            return st
+        E.frames(gear, verts, wv, box, mass, prm, force, trig)
+        if paper:
+            pairs_scatter_old(pairs, nl_int[0], gear, wv, box, size, prm[K.P_Y], cand, pX, pR, force)
+        else:
+            pairs_scatter_frictional_old(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
+        links_scatter_old(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
+        correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return K.STATUS_OK

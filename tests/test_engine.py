@@ -396,7 +396,7 @@ def test_settling_drag_is_minus_m_c_v_and_only_while_settling():
     prm[K.P_GY] = -981.0
     prm[K.P_DRAG] = 200.0
     force = np.zeros((1, 3))
-    E.frames(gear, np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, 6)), np.array([2.0]), prm, force,
+    E.frames(gear, np.zeros((1, 3, 2)), np.zeros((1, 3, 2)), np.zeros((1, E.BOX_COLS)), np.array([2.0]), prm, force,
              np.zeros((2, 1)))
     assert force[0] == pytest.approx([-2.0 * 200.0 * 3.0, 2.0 * (-981.0) + 2.0 * 200.0 * 4.0, 0.0], rel=1e-12)
 
@@ -421,7 +421,7 @@ def test_blocks_do_not_depend_on_scratch_slots(settled):
     npairs = int(b.nl_int[0])
     assert npairs > SOA_CHUNK
     n, nl = sim.n, len(sim.link_ij)
-    wv, box, trig, force0 = np.zeros((n, 3, 2)), np.zeros((n, 6)), np.zeros((2, n)), np.zeros((n, 3))
+    wv, box, trig, force0 = np.zeros((n, 3, 2)), np.zeros((n, E.BOX_COLS)), np.zeros((2, n)), np.zeros((n, 3))
     E.frames(sim.gear, sim.verts, wv, box, sim.mass, sim.prm, force0, trig)
     inv_dt = 1.0 / sim.dt
     rows = {}

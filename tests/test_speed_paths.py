@@ -1,5 +1,5 @@
-"""Issue #10: every speed change keeps the physics. Each optimised kernel is held to its frozen
-pre-change copy (tests/reference_kernels.py) on random and on settled states."""
+"""Issues #10 and #22: every speed change keeps the physics. Each optimised kernel is held to its
+frozen pre-change copy (tests/reference_kernels.py) on random and on settled states."""
 
 import numpy as np
 import pytest
@@ -7,12 +7,12 @@ import pytest
 from drumsim.models.squares import engine as E
 from drumsim.models.common import constants as K
 from drumsim.neighbors import build_body_index
-from drumsim.models.squares.contact import SOA_CHUNK, SOA_STRIDE, X_ROWS
+from drumsim.models.squares.contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_ROWS, contact_forces_soa
 from drumsim.simulation import Simulation
 
 from conftest import TINY
-from reference_kernels import (advance_parallel_old, gather_pair_block_branchy, links_scatter_old,
-                               pairs_scatter_old)
+from reference_kernels import (advance_parallel_old, advance_serial_old, gather_pair_block_branchy,
+                               links_scatter_old, pairs_scatter_old)
 
 
 @pytest.fixture(scope="module")
@@ -24,15 +24,21 @@ def settled_sim():
     return sim
 
 
+def _extents(wv):
+    """box [N, BOX_COLS] as engine.frames makes it from world vertices wv [N, 3, 2] (cos, sin left 0)."""
+    box = np.zeros((len(wv), E.BOX_COLS))
+    x, y = wv[:, :, 0], wv[:, :, 1]
+    for col, w in ((2, x), (4, y), (6, x + y), (8, x - y)):
+        box[:, col] = w.min(1)
+        box[:, col + 1] = w.max(1)
+    return box
+
+
 def _random_state(rng, n=300, npairs=2000):
     """Bodies with random world vertices (bounding boxes from them) and a random pair list with
     repeats and both orders, about half the boxes overlapping."""
     wv = rng.uniform(0.0, 1.0, (n, 3, 2)) * 0.3 + rng.uniform(0.0, 0.4, (n, 1, 2))
-    box = np.zeros((n, 6))
-    box[:, 2] = wv[:, :, 0].min(1)
-    box[:, 3] = wv[:, :, 0].max(1)
-    box[:, 4] = wv[:, :, 1].min(1)
-    box[:, 5] = wv[:, :, 1].max(1)
+    box = _extents(wv)
     gear = rng.normal(size=(6, n, 3))
     size = rng.uniform(0.1, 0.2, n)
     pairs = rng.integers(0, n, (npairs, 2)).astype(np.int64)
@@ -59,17 +65,41 @@ def _assert_same_blocks(new, old):
         assert np.array_equal(x1, x2)
 
 
+def _assert_old_blocks_less_zeros(new, old):
+    """The octagon test's blocks (new) are the box test's blocks (old) less some columns, in the
+    same order, and every column left out is one whose contact kernel output is exactly zero: so
+    the forces are the same bits. Returns how many columns were left out."""
+    dropped = 0
+    assert len(new) == len(old)
+    for (m1, c1, x1), (m2, c2, x2) in zip(new, old):
+        keep = np.isin(c2, c1)
+        assert np.array_equal(c2[keep], c1)               # a subset, in the old order
+        assert np.array_equal(x2[:, keep], x1)            # with the same columns
+        X = np.zeros(X_ROWS * SOA_STRIDE)
+        X.reshape(X_ROWS, SOA_STRIDE)[:, :m2] = x2
+        R = np.full(OUT_ROWS * SOA_STRIDE, np.nan)
+        contact_forces_soa(m2, X, 2e7, R)
+        out = R.reshape(OUT_ROWS, SOA_STRIDE)[:, :m2]
+        assert np.all(out[:, ~keep] == 0.0)               # what was left out contributes nothing
+        dropped += int((~keep).sum())
+    return dropped
+
+
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("kernel", ["gather_pair_block", "gather_pair_block_branchy"])
 def test_gather_equals_branchy_gather_random(seed, kernel):
     """Both gathers of the engine (the branch-free one and the branch one it uses for short lists)
-    give the pre-change blocks bit for bit, so the choice between them changes no result."""
+    give the same blocks bit for bit, so the choice between them changes no result; and those
+    blocks are the pre-change (box test) blocks less pairs the kernel gives exactly zero."""
     pairs, gear, wv, box, size = _random_state(np.random.default_rng(seed))
     new = _blocks(getattr(E, kernel), pairs, len(pairs), gear, wv, box, size)
+    other = _blocks(E.gather_pair_block_branchy if kernel == "gather_pair_block" else E.gather_pair_block,
+                    pairs, len(pairs), gear, wv, box, size)
+    _assert_same_blocks(new, other)
     old = _blocks(gather_pair_block_branchy, pairs, len(pairs), gear, wv, box, size)
     passing = sum(b[0] for b in old)
     assert 0.1 * len(pairs) < passing < 0.9 * len(pairs)   # both outcomes of the box test occur
-    _assert_same_blocks(new, old)
+    assert _assert_old_blocks_less_zeros(new, old) > 0      # and the diagonals stop some of the rest
 
 
 def test_gather_equals_branchy_gather_settled(settled_sim):
@@ -77,9 +107,34 @@ def test_gather_equals_branchy_gather_settled(settled_sim):
     npairs = int(sim.nb.nl_int[0])
     assert npairs > SOA_CHUNK
     new = _blocks(E.gather_pair_block, sim.nb.pairs, npairs, sim.gear, sim.wv, sim.box, sim.size)
+    branchy = _blocks(E.gather_pair_block_branchy, sim.nb.pairs, npairs, sim.gear, sim.wv, sim.box, sim.size)
+    _assert_same_blocks(new, branchy)
     old = _blocks(gather_pair_block_branchy, sim.nb.pairs, npairs, sim.gear, sim.wv, sim.box, sim.size)
     assert 0 < sum(b[0] for b in old) < npairs
-    _assert_same_blocks(new, old)
+    assert _assert_old_blocks_less_zeros(new, old) > 0
+
+
+def test_octagon_test_stops_only_pairs_that_are_apart():
+    """diagonals_apart against the definition: two triangles are apart along a diagonal when the
+    extents of x + y (or x − y) of their vertices are more than DOP_MARGIN apart; a pair that
+    overlaps is never stopped, and a pair apart only along a diagonal (boxes meet) is."""
+    a = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])          # x + y ≤ 1
+    b = np.array([[1.0, 1.0], [0.6, 1.0], [1.0, 0.6]]) + 0.01   # x + y ≥ 1.62
+    wv = np.stack([a, b])
+    box = _extents(wv)
+    assert not E.boxes_apart(box, 0, 1)                       # the boxes overlap
+    assert E.diagonals_apart(box, 0, 1) and E.diagonals_apart(box, 1, 0)
+    wv2 = np.stack([a, b - 0.5])                                # now they overlap
+    box2 = _extents(wv2)
+    assert not E.diagonals_apart(box2, 0, 1) and not E.diagonals_apart(box2, 1, 0)
+    e = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])          # x − y ≥ 0
+    f = np.array([[0.0, 0.7], [0.2, 1.0], [0.0, 1.0]])          # x − y ≤ −0.7, boxes meet
+    box3 = _extents(np.stack([e, f]))
+    assert not E.boxes_apart(box3, 0, 1)
+    assert E.diagonals_apart(box3, 0, 1) and E.diagonals_apart(box3, 1, 0)
+    # touching within the margin is not "apart": the kernel decides
+    d = np.stack([a, a + [0.5, 0.5 + 0.5 * E.DOP_MARGIN]])
+    assert not E.diagonals_apart(_extents(d), 0, 1)
 
 
 def _copy_state(st):
@@ -92,7 +147,7 @@ def test_serial_scatter_equals_old_scatter(settled_sim):
     add the same forces, bit for bit, as the pre-change kernels."""
     st = settled_sim.stepper
     n = st.n
-    wv, box, trig, f0 = np.zeros((n, 3, 2)), np.zeros((n, 6)), np.zeros((2, n)), np.zeros((n, 3))
+    wv, box, trig, f0 = np.zeros((n, 3, 2)), np.zeros((n, E.BOX_COLS)), np.zeros((2, n)), np.zeros((n, 3))
     E.frames(st.gear, st.verts, wv, box, st.mass, st.prm, f0, trig)
     npairs = int(st.nb.nl_int[0])
     inv_dt = 1.0 / st.dt
@@ -173,9 +228,7 @@ def test_serial_pair_scatter_equals_old_scatter_random(seed):
     ang = rng.uniform(0, 2 * np.pi, (n, 3))
     ang.sort(axis=1)                                  # counter-clockwise vertices
     wv = centres[:, None, :] + 0.05 * np.stack([np.cos(ang), np.sin(ang)], axis=2)
-    box = np.zeros((n, 6))
-    box[:, 2], box[:, 3] = wv[:, :, 0].min(1), wv[:, :, 0].max(1)
-    box[:, 4], box[:, 5] = wv[:, :, 1].min(1), wv[:, :, 1].max(1)
+    box = _extents(wv)
     gear = np.zeros((6, n, 3))
     gear[0, :, :2] = wv.mean(axis=1)
     size = rng.uniform(0.1, 0.2, n)
@@ -229,7 +282,7 @@ def _one_path_steps(st, parallel, nsteps, threads):
         status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef, b.hist, st.pairs_old, st.hist_old)
     else:
         status = E.advance_serial(*args, b.pair_out.copy(), st.link_out.copy(), force, prm, clock, st.coef, b.hist,
-                                  st.pairs_old, st.hist_old)
+                                  st.pairs_old, st.hist_old, st.im3)
     assert status == K.STATUS_OK
     return gear, force, lane_force
 
@@ -258,3 +311,96 @@ def test_parallel_step_equals_serial_step_on_every_lane(crowded_sim, threads):
     for k in range(6):
         s = np.abs(g_s[k]).max(axis=0) + 1e-300
         assert np.all(np.abs(g_p[k] - g_s[k]) <= 1e-12 * s), k
+
+
+# ------------------------------------------------------------------- issue #22: integrator, whole step
+@pytest.mark.parametrize("seed", range(3))
+def test_flat_corrector_and_predictor_equal_the_per_body_ones(seed):
+    """integrate.correct_predict (this step's corrector and the next step's predictor in one pass),
+    correct_flat and predict_flat against correct and predict, bit for bit: driven bodies (inverse
+    mass 0) untouched by the corrector, bodies with inverse inertia 0 corrected in x and y and
+    their angle's acceleration set to 0, as correct_body does."""
+    from drumsim import integrate as I
+
+    rng = np.random.default_rng(seed)
+    n = 257
+    gear = rng.normal(size=(6, n, 3)) * np.array([1.0, 1e-3, 1e-6, 1e-9, 1e-12, 1e-15])[:, None, None]
+    force = rng.normal(size=(n, 3))
+    inv_mass = rng.uniform(0.5, 2.0, n)
+    inv_inertia = rng.uniform(10.0, 20.0, n)
+    inv_mass[rng.choice(n, 20, replace=False)] = 0.0
+    inv_inertia[rng.choice(n, 20, replace=False)] = 0.0
+    coef = I.corrector_coefficients(3.0 / 16.0)
+    h = 0.5 * 6.4e-6 ** 2
+    im3 = np.zeros((2, n, 3))
+    I.fill_inverse_masses(inv_mass, inv_inertia, im3)
+    ref = gear.copy()
+    I.correct(ref, force, inv_mass, inv_inertia, h, coef)
+    got = gear.copy()
+    I.correct_flat(got, force, im3, h, coef)
+    assert np.array_equal(got, ref)
+    assert np.array_equal(got[:, inv_mass == 0], gear[:, inv_mass == 0])     # driven: untouched
+    I.predict(ref)
+    I.predict_flat(got)
+    assert np.array_equal(got, ref)
+    fused = gear.copy()
+    I.correct_predict(fused, force, im3, h, coef)
+    assert np.array_equal(fused, ref)
+    body = gear.copy()
+    for i in range(n):
+        I.correct_body(body, force, inv_mass, inv_inertia, h, coef, i)
+        I.predict_body(body, i)
+    assert np.array_equal(body, ref)
+
+
+def _serial_steps(st, nsteps, old, law_prm=None):
+    """``nsteps`` of engine.advance_serial (or of its frozen pre-#22 copy) from a copy of the stepper's
+    state with the ring turning; returns (gear, force, clock, hist, rebuilds)."""
+    b = st.nb
+    prm = st.prm.copy()
+    prm[K.P_OMEGA] = 1.0
+    prm[K.P_DRAG] = 0.0
+    prm[K.P_SKIN] *= 0.25            # rebuilds inside the window
+    gear, clock, force, hist = st.gear.copy(), st.clock.copy(), np.zeros_like(st.force_buf), b.hist.copy()
+    nl_int = b.nl_int.copy()
+    common = (st.link_ij, st.link_blk)
+    lists = (b.pairs.copy(), b.body_start.copy(), b.body_entries.copy(), b.nl_ref.copy(), nl_int,
+             st.cell_start.copy(), b.cell_next.copy(), b.cell_tmp.copy(), np.zeros_like(st.wv),
+             np.zeros_like(st.box), np.zeros_like(st.trig), b.cand.copy(), b.pX.copy(), b.pR.copy(), st.lX.copy(),
+             st.lR.copy())
+    if old:
+        status = advance_serial_old(nsteps, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
+                                    st.grain, st.driven, st.drive_ref, *common, *lists, force, prm, clock, st.coef,
+                                    hist, st.pairs_old.copy(), st.hist_old.copy())
+    else:
+        status = E.advance_serial(nsteps, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
+                                  st.grain, st.species, st.driven, st.drive_ref, *common, st.link_start,
+                                  st.link_entries, *lists, b.pair_out.copy(), st.link_out.copy(), force, prm, clock,
+                                  st.coef, hist, st.pairs_old.copy(), st.hist_old.copy(), st.im3.copy())
+    assert status == K.STATUS_OK
+    return gear, force, clock, hist, int(nl_int[2] - b.nl_int[2])
+
+
+@pytest.mark.parametrize("law", ["paper", "frictional"])
+def test_serial_step_equals_the_step_before_issue_22(law):
+    """200 steps of advance_serial (fused corrector–predictor, octagon pair test) against the frozen
+    pre-#22 step, on a settled turning bed with pair-list rebuilds inside the window, under the
+    paper's law and the frictional one: the whole Gear stack, the forces and the frictional
+    history bit for bit."""
+    over = {"schedule.settle_time": 0.2}
+    if law == "frictional":
+        over.update({"contact.law": "frictional", "contact.friction": 0.5, "contact.damping": 500.0,
+                     "contact.tangential_stiffness": 5e5, "contact.tangential_damping": 5.0})
+    sim = Simulation.from_config(TINY, overrides=over, threads=1)
+    sim.run(until=0.25)
+    st = sim.stepper
+    g1, f1, c1, h1, r1 = _serial_steps(st, 200, old=False)
+    g2, f2, c2, h2, r2 = _serial_steps(st, 200, old=True)
+    assert r1 == r2 >= 1
+    assert np.array_equal(g1, g2)
+    assert np.array_equal(f1, f2)
+    assert c1[0] == c2[0]
+    assert np.array_equal(h1, h2)
+    assert not np.array_equal(g1, st.gear)
+    if law == "frictional":
+        assert np.count_nonzero(h1) > 0

@@ -29,7 +29,7 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     pairs [K, 2], body_start [N+1], body_entries [2K], nl_ref [N, 2]; nl_int [4]: npairs, ncell, rebuilds, overflow
     cell_start, cell_next, cell_tmp   neighbour scratch
     wv [N, 3, 2]          world vertices scratch
-    box [N, 6]            cos φ, sin φ and bounding box of every body, scratch
+    box [N, BOX_COLS]     cos φ, sin φ, bounding box and diagonal extents of every body, scratch
     trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig)
     cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks of the box-overlapping pairs: indices,
                           inputs and results, S slots of C = SOA_CHUNK columns with rows
@@ -43,7 +43,8 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
 
 from numba import njit, prange
 
-from ...integrate import correct, correct_body, predict, predict_parallel
+from ...integrate import (correct_body, correct_flat, correct_predict, fill_inverse_masses, predict_body, predict_flat,
+                          predict_parallel)
 from ...simd_math import sincos
 from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU,
                                 P_OMEGA, P_Y, STATUS_OK)
@@ -64,6 +65,15 @@ LANES = 4
 # (10.0 against 6.0; scripts/profile_step.py prints both for a case). The two give the same
 # blocks, so the choice changes no result.
 PREDICTABLE_PAIRS = 12_000
+# box [N, BOX_COLS] per body (frames): cos φ, sin φ, x_min, x_max, y_min, y_max, then the extents
+# along the two diagonals, (x + y)_min, (x + y)_max, (x − y)_min, (x − y)_max (cm): with them the
+# pair test is an octagon (8-DOP) instead of a box, which stops about 60 % of the box-passing pairs
+# that do not overlap before the contact kernel (docs/PERFORMANCE.md, 2026-12-20, issue 22)
+BOX_COLS = 10
+# a pair is stopped by a diagonal only when its extents are apart by more than this (cm): far above
+# the round-off of x ± y and above the contact kernel's collinear-edge tolerance (1e-8 of an edge,
+# geometry.tri_overlap_xy), so every pair stopped is one the kernel gives exactly zero
+DOP_MARGIN = 1e-7
 
 
 @njit(cache=True, error_model="numpy")
@@ -87,6 +97,10 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
     x1 = -1e300
     y0 = 1e300
     y1 = -1e300
+    u0 = 1e300
+    u1 = -1e300
+    v0 = 1e300
+    v1 = -1e300
     for k in range(3):
         vx = verts[i, k, 0]
         vy = verts[i, k, 1]
@@ -98,12 +112,20 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
         x1 = max(x1, px)
         y0 = min(y0, py)
         y1 = max(y1, py)
+        u0 = min(u0, px + py)
+        u1 = max(u1, px + py)
+        v0 = min(v0, px - py)
+        v1 = max(v1, px - py)
     box[i, 0] = c
     box[i, 1] = s
     box[i, 2] = x0
     box[i, 3] = x1
     box[i, 4] = y0
     box[i, 5] = y1
+    box[i, 6] = u0
+    box[i, 7] = u1
+    box[i, 8] = v0
+    box[i, 9] = v1
     drag = mass[i] * prm[P_DRAG] / prm[P_DT]
     force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
     force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
@@ -112,9 +134,10 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
 
 @njit(cache=True)
 def frames(gear, verts, wv, box, mass, prm, force, trig):
-    """World vertices wv [N, 3, 2] of every body; box [N, 6] = cos φ, sin φ and the axis-aligned
-    bounding box (x_min, x_max, y_min, y_max, cm); force [N, 3] set to the external forces: gravity,
-    and the settling drag −m·c·v (only while the placed rows settle). trig [2, N] scratch."""
+    """World vertices wv [N, 3, 2] of every body; box [N, BOX_COLS] = cos φ, sin φ, the axis-aligned
+    bounding box (x_min, x_max, y_min, y_max, cm) and the extents along the diagonals (min and max
+    of x + y, of x − y, cm); force [N, 3] set to the external forces: gravity, and the settling
+    drag −m·c·v (only while the placed rows settle). trig [2, N] scratch."""
     body_trig(gear, trig[0], trig[1])
     for i in range(gear.shape[1]):
         _frame(i, gear, verts, wv, box, mass, prm, force, trig)
@@ -152,17 +175,31 @@ def _gather_column(X, m, a, b, gear, wv, size):
     X[16 * C + m] = min(size[a], size[b])
 
 
+@njit(cache=True, inline="always")
+def boxes_apart(box, a, b):
+    """True when the bounding boxes of bodies a and b do not meet (box [N, BOX_COLS] from frames).
+    Written with | (no short cut) so that it compiles to selects."""
+    return (box[a, 2] > box[b, 3]) | (box[b, 2] > box[a, 3]) | (box[a, 4] > box[b, 5]) | (box[b, 4] > box[a, 5])
+
+
+@njit(cache=True, inline="always")
+def diagonals_apart(box, a, b):
+    """True when the extents of bodies a and b along a diagonal (x + y or x − y) are more than
+    DOP_MARGIN apart: with boxes_apart, the octagon test."""
+    return ((box[a, 6] > box[b, 7] + DOP_MARGIN) | (box[b, 6] > box[a, 7] + DOP_MARGIN)
+            | (box[a, 8] > box[b, 9] + DOP_MARGIN) | (box[b, 8] > box[a, 9] + DOP_MARGIN))
+
+
 @njit(cache=True)
 def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
-    """``gather_pair_block`` with the box test as a branch: the same block, bit for bit. Faster
+    """``gather_pair_block`` with the octagon test as a branch: the same block, bit for bit. Faster
     while the pair list is short enough for the branch predictor to learn the test's outcomes from
     one step to the next (they change little between steps); see PREDICTABLE_PAIRS."""
     m = 0
     for k in range(lo, hi):
         a = pairs[k, 0]
         b = pairs[k, 1]
-        if (box[a, 2] > box[b, 3] or box[b, 2] > box[a, 3] or box[a, 4] > box[b, 5]
-                or box[b, 4] > box[a, 5]):
+        if boxes_apart(box, a, b) or diagonals_apart(box, a, b):
             continue
         cand[m] = k
         _gather_column(X, m, a, b, gear, wv, size)
@@ -172,12 +209,14 @@ def gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X):
 
 @njit(cache=True)
 def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
-    """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding boxes overlap: their
-    indices into cand[0:m] and their vertices, centroids and sizes into columns 0..m−1 of X (rows
-    as in contact.contact_forces_soa). Returns m. Keeps the pair order.
+    """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding octagons overlap
+    (boxes_apart, diagonals_apart): their indices into cand[0:m] and their vertices, centroids and
+    sizes into columns 0..m−1 of X (rows as in contact.contact_forces_soa). Returns m. Keeps the
+    pair order. A pair left out is one whose triangles are apart, for which the contact kernel
+    gives exactly zero, so the forces are the same bits as with every pair in the block.
 
-    Two passes: the box test compacts the passing indices without a branch, then their data are
-    gathered. Bounding boxes are tighter than the list's circles for triangles, and about half of
+    Three passes: the box test compacts the passing indices without a branch, the diagonal test
+    compacts those again, then their data are gathered. Bounding boxes are tighter than the list's circles for triangles, and about half of
     the listed pairs stop here, at random: as a branch the test is mispredicted every other pair
     once the list is too long for the predictor to learn its pattern (11.1 against 6.2 ns per
     listed pair at 54,000 pairs, 10.0 against 6.0 at 26,000; at 6,000 the branch wins, 5.4 against
@@ -187,8 +226,15 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     for k in range(lo, hi):
         a = pairs[k, 0]
         b = pairs[k, 1]
-        miss = ((box[a, 2] > box[b, 3]) | (box[b, 2] > box[a, 3]) | (box[a, 4] > box[b, 5])
-                | (box[b, 4] > box[a, 5]))
+        miss = boxes_apart(box, a, b)
+        cand[m] = k
+        m += 0 if miss else 1
+    # the diagonals only for the pairs whose boxes meet (about half): compacted in place
+    m1 = m
+    m = 0
+    for i in range(m1):
+        k = cand[i]
+        miss = diagonals_apart(box, pairs[k, 0], pairs[k, 1])
         cand[m] = k
         m += 0 if miss else 1
     for i in range(m):
@@ -445,8 +491,9 @@ def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, l
 
 
 @njit(cache=True, parallel=True)
-def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef):
-    """The parallel step's last region, per body: force += the lanes' sums (lane 0 first), then the corrector."""
+def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef, then_predict):
+    """The parallel step's last region, per body: force += the lanes' sums (lane 0 first), then the
+    corrector, and with ``then_predict`` the next step's predictor (bit for bit the separate calls)."""
     for i in prange(force.shape[0]):
         for d in range(3):
             s = force[i, d]
@@ -454,6 +501,8 @@ def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half
                 s += lane_force[lane, i, d]
             force[i, d] = s
         correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
+        if then_predict:
+            predict_body(gear, i)
 
 
 @njit(cache=True)
@@ -461,17 +510,21 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
                    driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                    pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
                    wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef,
-                   hist, pairs_old, hist_old):
+                   hist, pairs_old, hist_old, im3):
     """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small).
     Under the frictional law (prm[P_LAW]) hist [K, 2] holds the listed pairs' tangential
-    displacement, carried across rebuilds with the scratch pairs_old [K, 2], hist_old [K, 2]."""
+    displacement, carried across rebuilds with the scratch pairs_old [K, 2], hist_old [K, 2].
+    im3 [2, N, 3] scratch (integrate.fill_inverse_masses). Each step's corrector and the next
+    step's predictor run as one pass (integrate.correct_predict): the same bits as the two apart."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     paper = prm[P_LAW] == CONTACT_PAPER
-    for _ in range(nsteps):
-        predict(gear)
+    fill_inverse_masses(inv_mass, inv_inertia, im3)
+    if nsteps > 0:
+        predict_flat(gear)
+    for step in range(nsteps):
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
         if paper:
@@ -488,7 +541,10 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
         else:
             pairs_scatter_frictional(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
         links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
-        correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+        if step == nsteps - 1:
+            correct_flat(gear, force, im3, half_dt2, coef)
+        else:
+            correct_predict(gear, force, im3, half_dt2, coef)
     return STATUS_OK
 
 
@@ -510,8 +566,9 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     paper = prm[P_LAW] == CONTACT_PAPER
-    for _ in range(nsteps):
+    if nsteps > 0:
         predict_parallel(gear)
+    for step in range(nsteps):
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
         if paper:
@@ -525,7 +582,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
         frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
         forces_lanes_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, link_ij, link_blk,
                               inv_dt, lX, lR, lane_force, prm, hist)
-        reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef)
+        reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef, step < nsteps - 1)
     return STATUS_OK
 
 

@@ -58,12 +58,14 @@ class SquaresStepper(Stepper):
         self.lX = np.zeros((self.slots, LINK_X_ROWS * SOA_STRIDE))
         self.lR = np.zeros((self.slots, LINK_OUT_ROWS * SOA_STRIDE))
         self.wv = np.zeros((n, 3, 2))
-        self.box = np.zeros((n, 6))
+        self.box = np.zeros((n, E.BOX_COLS))
         self.trig = np.zeros((2, n))
         self.api_wv = np.zeros((n, 3, 2))
-        self.api_box = np.zeros((n, 6))
+        self.api_box = np.zeros((n, E.BOX_COLS))
         # the parallel step's force lanes (engine.LANES buffers)
         self.lane_force = np.zeros((E.LANES, n, 3))
+        # per-coordinate inverse masses for the serial step's flat corrector (integrate.fill_inverse_masses)
+        self.im3 = np.zeros((2, n, 3))
 
     def _advance_kernel(self, nsteps: int) -> int:
         b = self.nb
@@ -81,7 +83,7 @@ class SquaresStepper(Stepper):
                                 b.body_start, b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next,
                                 b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR,
                                 b.pair_out, self.link_out, self.force_buf, self.prm, self.clock, self.coef,
-                                b.hist, self.pairs_old, self.hist_old)
+                                b.hist, self.pairs_old, self.hist_old, self.im3)
 
     def _evaluate_kernel(self, force_build: bool) -> int:
         b = self.nb_api
