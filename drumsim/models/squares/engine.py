@@ -217,8 +217,9 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
 
     Three passes: the box test compacts the passing indices without a branch, the diagonal test
     compacts those again, then their data are gathered. Bounding boxes are tighter than the list's
-    circles for triangles, and about half of the listed pairs stop at the box test, at random: as a branch the test is mispredicted every other pair
-    once the list is too long for the predictor to learn its pattern (11.1 against 6.2 ns per
+    circles for triangles, and about half of the listed pairs stop at the box test, at random: as
+    a branch the test is mispredicted every other pair once the list is too long for the
+    predictor to learn its pattern (11.1 against 6.2 ns per
     listed pair at 54,000 pairs, 10.0 against 6.0 at 26,000; at 6,000 the branch wins, 5.4 against
     5.8: gather_pair_block_branchy, PREDICTABLE_PAIRS; scripts/profile_step.py, docs/PERFORMANCE.md).
     """
