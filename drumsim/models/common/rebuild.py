@@ -8,14 +8,17 @@ from .constants import P_CELL, P_LO, P_SKIN, STATUS_OK, STATUS_OVERFLOW
 
 @njit(cache=True, inline="always")
 def _moved(gear, nl_ref, prm):
-    """True when a body has moved more than skin/2 since the list's last build."""
+    """True when a body has moved more than skin/2 since the list's last build. The largest
+    displacement over all bodies, without an early exit: a loop that can leave early does not
+    vectorise, and the answer is "no" at all but one step in hundreds."""
     half = 0.5 * prm[P_SKIN]
+    d2max = 0.0
     for i in range(gear.shape[1]):
         dx = gear[0, i, 0] - nl_ref[i, 0]
         dy = gear[0, i, 1] - nl_ref[i, 1]
-        if dx * dx + dy * dy > half * half:
-            return True
-    return False
+        d2 = dx * dx + dy * dy
+        d2max = d2 if d2 > d2max else d2max     # a NaN is passed over, as the early-exit test did
+    return d2max > half * half
 
 
 @njit(cache=True, inline="always")

@@ -126,7 +126,8 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
     box[i, 7] = u1
     box[i, 8] = v0
     box[i, 9] = v1
-    drag = mass[i] * prm[P_DRAG] / prm[P_DT]
+    # (no division once the settling drag is off, as after settling: m·0/δt is 0.0 itself)
+    drag = mass[i] * prm[P_DRAG] / prm[P_DT] if prm[P_DRAG] != 0.0 else 0.0
     force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
     force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
     force[i, 2] = 0.0
