@@ -6,7 +6,7 @@ DRUMSIM := $(VENV)/bin/drumsim
 STAMP := $(VENV)/.installed
 RUN_STAMP := $(VENV)/.installed-run
 
-.PHONY: run test lint config-docs sdist bench peers-venv install paper paper-quick compare clean help
+.PHONY: run test lint config-docs sdist bench roofline peers-venv install paper paper-quick compare clean help
 .DELETE_ON_ERROR:
 
 help:
@@ -60,6 +60,11 @@ peers-venv: $(PEERS_VENV)/bin/python
 bench: $(STAMP)
 	$(MAKE) peers-venv || echo "peer environment unavailable: benchmarking drumsim alone"
 	PEER_PYTHON=$(PEERS_VENV)/bin/python $(PY) scripts/bench.py
+
+# each squares kernel against this machine's measured peaks (docs/PERFORMANCE.md); CASE=n250|n1000|n2000
+CASE ?= n250
+roofline: $(STAMP)
+	$(PY) scripts/roofline.py --case $(CASE) --cpu-time
 
 # The paper's protocol end to end (about 10^7 steps); resumable: stop it and run `make paper` again.
 paper: $(STAMP)
