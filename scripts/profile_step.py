@@ -36,12 +36,18 @@ def _args():
 ARGS = _args()
 os.environ["NUMBA_NUM_THREADS"] = str(ARGS.threads)   # before Numba starts
 
+import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from drumsim.models.squares import engine as E  # noqa: E402
 from drumsim.models.common import constants as K  # noqa: E402
 from drumsim.models.squares.contact import SOA_CHUNK, contact_forces_soa  # noqa: E402
 from drumsim.integrate import correct, predict, predict_parallel  # noqa: E402
+
+try:   # the fused corrector–predictor of the serial step (issue 22); absent in older checkouts
+    from drumsim.integrate import correct_predict, fill_inverse_masses  # noqa: E402
+except ImportError:
+    correct_predict = None
 from drumsim.simulation import Simulation  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,13 +156,20 @@ def main():
             ("force lanes (pairs, links)",
              timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand, b.pX, b.pR,
                    st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, st.prm, b.hist, reps=reps)),
-            ("sum lanes, correct", timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
-                                         st.inv_inertia, half_dt2, st.coef, reps=reps)),
+            ("sum lanes, correct" + (", predict" if correct_predict else ""),
+             timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass, st.inv_inertia, half_dt2, st.coef,
+                   *((True,) if correct_predict else ()), reps=reps)),
         ]
     else:
-        rows = [
-            ("predict", timed(predict, g, reps=reps)),
-            ("correct", timed(correct, g, f, st.inv_mass, st.inv_inertia, half_dt2, st.coef, reps=reps)),
+        if correct_predict is not None:
+            im3 = np.zeros((2, st.n, 3))
+            fill_inverse_masses(st.inv_mass, st.inv_inertia, im3)
+            rows = [("correct + next predict, one pass", timed(correct_predict, g, f, im3, half_dt2, st.coef,
+                                                               reps=reps))]
+        else:
+            rows = [("predict", timed(predict, g, reps=reps)),
+                    ("correct", timed(correct, g, f, st.inv_mass, st.inv_inertia, half_dt2, st.coef, reps=reps))]
+        rows += [
             ("frames", timed(E.frames, st.gear, st.verts, st.wv, st.box, st.mass, st.prm, f, st.trig,
                              reps=reps)),
             ("pairs", timed(E.pairs_scatter, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand,
@@ -189,6 +202,10 @@ def main():
                          f"{'branch' if npairs <= E.PREDICTABLE_PAIRS else 'branch-free'} one: "
                          f"PREDICTABLE_PAIRS = {E.PREDICTABLE_PAIRS:,})")
     npass = _box_pass(b.pairs, npairs, st.box)
+    if hasattr(E, "diagonals_apart"):   # the octagon test (issue 22): the pairs the contact kernel gets
+        noct = sum(E.gather_pair_block(b.pairs, lo, min(lo + SOA_CHUNK, npairs), *state, st.size, b.cand[0],
+                                       b.pX[0]) for lo in range(0, npairs, SOA_CHUNK))
+        npass = f"{npass} (octagon-pass {noct})"
     if hasattr(st, "evaluate"):
         ev = st.evaluate(force_build=False)
         nover = int((ev.pair_out[:ev.n_pairs, 4] > 0).sum())
