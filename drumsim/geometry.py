@@ -12,6 +12,12 @@ import numpy as np
 from numba import njit
 
 
+
+# tri_overlap_xy: an edge of b is on an edge line of a when both its ends are within this fraction of
+# a's edge length of that line (the collinear-edge decision); the squares' octagon pair test
+# (models/squares/engine.py) keeps its margin above twice this
+COLLINEAR_TOL = 1e-8
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
@@ -171,9 +177,9 @@ def tri_overlap_xy(ox, oy, wa1x, wa1y, wa2x, wa2y, wb0x, wb0y, wb1x, wb1y, wb2x,
     # opposite ways (the triangles meet only along the line); a's piece is then outside. 1e-8
     # also covers the near-parallel edges whose crossing would be ill-conditioned; what it
     # ignores is a sliver under 1e-8·P thick (area < 1e-8·P², a force < 1e-5 of a grain's weight).
-    ta0 = 1e-8 * (ax1 * ax1 + ay1 * ay1)
-    ta1 = 1e-8 * (e1x * e1x + e1y * e1y)
-    ta2 = 1e-8 * (ax2 * ax2 + ay2 * ay2)
+    ta0 = COLLINEAR_TOL * (ax1 * ax1 + ay1 * ay1)
+    ta1 = COLLINEAR_TOL * (e1x * e1x + e1y * e1y)
+    ta2 = COLLINEAR_TOL * (ax2 * ax2 + ay2 * ay2)
     o00 = _on_line(s00, s01, ta0)
     o01 = _on_line(s01, s02, ta0)
     o02 = _on_line(s02, s00, ta0)

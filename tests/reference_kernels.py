@@ -3,14 +3,14 @@ that hold the new paths to the old ones: equal bit for bit where the change is a
 work or leaves out work whose result is exactly zero, within 1e-12 relative where the summation
 order changed. Not imported by drumsim."""
 
-from numba import njit
+from numba import njit, prange
 
 from drumsim.models.squares import engine as E
 from drumsim.models.common import constants as K
 from drumsim.models.squares.beams import link_forces_soa
 from drumsim.models.squares.contact import SOA_CHUNK, SOA_STRIDE, contact_forces_soa
 from drumsim.models.squares.friction import frictional_forces_soa
-from drumsim.integrate import correct, correct_parallel, predict, predict_parallel
+from drumsim.integrate import correct, correct_body, correct_parallel, predict, predict_parallel
 
 
 @njit(cache=True)
@@ -179,4 +179,77 @@ def advance_serial_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, siz
             pairs_scatter_frictional_old(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
         links_scatter_old(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
         correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+    return K.STATUS_OK
+
+
+@njit(cache=True, parallel=True)
+def forces_lanes_parallel_old(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
+                              lX, lR, lane_force):
+    """engine.forces_lanes_parallel before issue #22, the paper's law: chunk c to lane c mod LANES,
+    the box test alone (branchy gather), each lane adding into its own buffer."""
+    C = SOA_STRIDE
+    nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
+    nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
+    for lane in prange(E.LANES):
+        f = lane_force[lane]
+        for i in range(f.shape[0]):
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            f[i, 2] = 0.0
+        for c in range(lane, nchunks, E.LANES):
+            lo = c * SOA_CHUNK
+            m = gather_pair_block_branchy(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[lane],
+                                          pX[lane])
+            contact_forces_soa(m, pX[lane], Y, pR[lane])
+            for i in range(m):
+                k = cand[lane, i]
+                a = pairs[k, 0]
+                b = pairs[k, 1]
+                fbx = pR[lane, i]
+                fby = pR[lane, C + i]
+                f[a, 0] -= fbx
+                f[a, 1] -= fby
+                f[a, 2] += pR[lane, 2 * C + i]
+                f[b, 0] += fbx
+                f[b, 1] += fby
+                f[b, 2] += pR[lane, 3 * C + i]
+        for c in range(lane, nblocks, E.LANES):
+            E._link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
+
+
+@njit(cache=True, parallel=True)
+def reduce_correct_parallel_old(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef):
+    """engine.reduce_correct_parallel before issue #22 (no predictor)."""
+    for i in prange(force.shape[0]):
+        for d in range(3):
+            s = force[i, d]
+            for lane in range(E.LANES):
+                s += lane_force[lane, i, d]
+            force[i, d] = s
+        correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
+
+
+@njit(cache=True)
+def advance_parallel_before_22(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, driven, drive_ref,
+                               link_ij, link_blk, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
+                               cell_next, cell_tmp, wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm,
+                               clock, coef):
+    """engine.advance_parallel before issue #22, the paper's law: a predictor region at the start of
+    every step, the box test alone, the lanes' sum and the corrector."""
+    dt = prm[K.P_DT]
+    inv_dt = 1.0 / dt
+    half_dt2 = 0.5 * dt * dt
+    omega = prm[K.P_OMEGA]
+    for _ in range(nsteps):
+        predict_parallel(gear)
+        clock[0] += omega * dt
+        E.drive_all(gear, driven, drive_ref, clock[0], omega, dt)
+        st = E.maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                             cell_start, cell_next, cell_tmp, False, False)
+        if st != K.STATUS_OK:
+            return st
+        E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
+        forces_lanes_parallel_old(pairs, nl_int[0], gear, wv, box, size, prm[K.P_Y], cand, pX, pR, link_ij,
+                                  link_blk, inv_dt, lX, lR, lane_force)
+        reduce_correct_parallel_old(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef)
     return K.STATUS_OK

@@ -11,8 +11,8 @@ from drumsim.models.squares.contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, X_RO
 from drumsim.simulation import Simulation
 
 from conftest import TINY
-from reference_kernels import (advance_parallel_old, advance_serial_old, gather_pair_block_branchy,
-                               links_scatter_old, pairs_scatter_old)
+from reference_kernels import (advance_parallel_before_22, advance_parallel_old, advance_serial_old,
+                               gather_pair_block_branchy, links_scatter_old, pairs_scatter_old)
 
 
 @pytest.fixture(scope="module")
@@ -24,20 +24,26 @@ def settled_sim():
     return sim
 
 
-def _extents(wv):
-    """box [N, BOX_COLS] as engine.frames makes it from world vertices wv [N, 3, 2] (cos, sin left 0)."""
+def _extents(wv, h=None):
+    """box [N, BOX_COLS] as engine.frames makes it from world vertices wv [N, 3, 2] (cos, sin left 0),
+    the diagonal extents widened by h (default: engine.dop_half_margin of these triangles)."""
+    if h is None:
+        h = E.dop_half_margin(wv - wv.mean(axis=1, keepdims=True))
     box = np.zeros((len(wv), E.BOX_COLS))
     x, y = wv[:, :, 0], wv[:, :, 1]
-    for col, w in ((2, x), (4, y), (6, x + y), (8, x - y)):
-        box[:, col] = w.min(1)
-        box[:, col + 1] = w.max(1)
+    for col, w, pad in ((2, x, 0.0), (4, y, 0.0), (6, x + y, h), (8, x - y, h)):
+        box[:, col] = w.min(1) - pad
+        box[:, col + 1] = w.max(1) + pad
     return box
 
 
 def _random_state(rng, n=300, npairs=2000):
-    """Bodies with random world vertices (bounding boxes from them) and a random pair list with
-    repeats and both orders, about half the boxes overlapping."""
+    """Bodies with random counter-clockwise triangles (bounding boxes from them) and a random pair
+    list with repeats and both orders, about half the boxes overlapping."""
     wv = rng.uniform(0.0, 1.0, (n, 3, 2)) * 0.3 + rng.uniform(0.0, 0.4, (n, 1, 2))
+    e1, e2 = wv[:, 1] - wv[:, 0], wv[:, 2] - wv[:, 0]
+    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0      # the kernel takes CCW triangles
+    wv[cw] = wv[cw][:, ::-1]
     box = _extents(wv)
     gear = rng.normal(size=(6, n, 3))
     size = rng.uniform(0.1, 0.2, n)
@@ -67,8 +73,12 @@ def _assert_same_blocks(new, old):
 
 def _assert_old_blocks_less_zeros(new, old):
     """The octagon test's blocks (new) are the box test's blocks (old) less some columns, in the
-    same order, and every column left out is one whose contact kernel output is exactly zero: so
-    the forces are the same bits. Returns how many columns were left out."""
+    same order, and every column left out is one whose contact kernel output is exactly zero, under
+    the paper's law and under the frictional one (forces, torques, Q, depth, fallback and the new
+    history, with a relative motion and a stored history in every column): so the forces and the
+    history are the same bits. Returns how many columns were left out."""
+    from drumsim.models.squares.friction import FOUT_ROWS, FX_ROWS, frictional_forces_soa
+
     dropped = 0
     assert len(new) == len(old)
     for (m1, c1, x1), (m2, c2, x2) in zip(new, old):
@@ -81,6 +91,12 @@ def _assert_old_blocks_less_zeros(new, old):
         contact_forces_soa(m2, X, 2e7, R)
         out = R.reshape(OUT_ROWS, SOA_STRIDE)[:, :m2]
         assert np.all(out[:, ~keep] == 0.0)               # what was left out contributes nothing
+        XF = np.zeros(FX_ROWS * SOA_STRIDE)
+        XF.reshape(FX_ROWS, SOA_STRIDE)[:X_ROWS, :m2] = x2
+        XF.reshape(FX_ROWS, SOA_STRIDE)[X_ROWS:, :m2] = np.array([[3.0], [-2.0], [5.0], [-4.0], [1e-4], [2e-4]])
+        RF = np.full(FOUT_ROWS * SOA_STRIDE, np.nan)
+        frictional_forces_soa(m2, XF, 2e7, 500.0, 0.5, 5e5, 5.0, 6.4e-6, RF)
+        assert np.all(RF.reshape(FOUT_ROWS, SOA_STRIDE)[:, :m2][:, ~keep] == 0.0)
         dropped += int((~keep).sum())
     return dropped
 
@@ -116,8 +132,8 @@ def test_gather_equals_branchy_gather_settled(settled_sim):
 
 def test_octagon_test_stops_only_pairs_that_are_apart():
     """diagonals_apart against the definition: two triangles are apart along a diagonal when the
-    extents of x + y (or x − y) of their vertices are more than DOP_MARGIN apart; a pair that
-    overlaps is never stopped, and a pair apart only along a diagonal (boxes meet) is."""
+    extents of x + y (or x − y) of their vertices, each widened by the half margin, do not meet; a
+    pair that overlaps is never stopped, and a pair apart only along a diagonal (boxes meet) is."""
     a = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])          # x + y ≤ 1
     b = np.array([[1.0, 1.0], [0.6, 1.0], [1.0, 0.6]]) + 0.01   # x + y ≥ 1.62
     wv = np.stack([a, b])
@@ -135,6 +151,52 @@ def test_octagon_test_stops_only_pairs_that_are_apart():
     # touching within the margin is not "apart": the kernel decides
     d = np.stack([a, a + [0.5, 0.5 + 0.5 * E.DOP_MARGIN]])
     assert not E.diagonals_apart(_extents(d), 0, 1)
+    assert E.DOP_MARGIN > 0.0 and E.dop_half_margin(a[None] - a.mean(0)) > 0.5 * E.DOP_MARGIN
+
+
+def _snap_pair(P, eps, g):
+    """Two quarter-square triangles of side P (cm), a's hypotenuse on the diagonal y = x and b's leg
+    on the same line running the same way, beyond a's end by g along it and eps off it: the contact
+    kernel's collinear-edge decision can count such a pair as touching (Q > 0) when both are within
+    geometry.COLLINEAR_TOL of a's edge (the case an absolute margin missed for large grains)."""
+    s = P / np.sqrt(2.0)
+    d = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    n = np.array([-1.0, 1.0]) / np.sqrt(2.0)
+    a = np.array([[0.0, 0.0], [s, s], [0.0, s]])
+    b0 = a[1] + g * d - eps * n
+    b = np.array([b0, b0 + s * d, b0 + s * n])
+    return np.stack([a, b])
+
+
+@pytest.mark.parametrize("P", [0.1, 0.2, 1.0, 10.0, 25.0])
+def test_octagon_test_never_stops_a_pair_the_kernel_counts(P):
+    """Pairs at the edge of the kernel's collinear-edge tolerance, from well inside it to well
+    outside, for grain sides from the default's 0.1 cm to 25 cm (a legal size_max in a 100 cm
+    drum): whenever the octagons are apart, both laws give exactly zero in every output row; and
+    some of these pairs do have Q > 0 with boxes that meet (the margin is what keeps them)."""
+    from drumsim.geometry import COLLINEAR_TOL
+    from drumsim.models.squares.contact import contact_force_xy
+    from drumsim.models.squares.friction import frictional_force_xy
+
+    counted = stopped = 0
+    tol = COLLINEAR_TOL * P
+    h = E.dop_half_margin(_snap_pair(P, 0.0, 0.0)[:1] - _snap_pair(P, 0.0, 0.0)[0].mean(0))
+    gaps = np.concatenate([tol * np.array([0.05, 0.3, 0.6, 0.9, 0.99, 1.5, 3.0, 10.0, 30.0]),
+                           h * np.array([0.9, 1.1, 1.5, 2.0, 3.0, 10.0])])    # and beyond the margin
+    for eps in tol * np.array([0.05, 0.3, 0.6, 0.9, 0.99, 1.5, 3.0, 10.0]):
+        for g in gaps:
+            wv = _snap_pair(P, eps, g)
+            box = _extents(wv)
+            c = wv.mean(axis=1)
+            out = contact_force_xy(*wv[0].ravel(), *wv[1].ravel(), c[0, 0], c[0, 1], c[1, 0], c[1, 1], 2e7, P)
+            outf = frictional_force_xy(*wv[0].ravel(), *wv[1].ravel(), c[0, 0], c[0, 1], c[1, 0], c[1, 1], 1.0, -2.0,
+                                       3.0, 4.0, 1e-4, 2e-4, 2e7, 500.0, 0.5, 5e5, 5.0, 6.4e-6, P)
+            counted += out[4] > 0.0 and not E.boxes_apart(box, 0, 1)
+            if E.diagonals_apart(box, 0, 1) or E.diagonals_apart(box, 1, 0):
+                stopped += 1
+                assert all(v == 0.0 for v in out), (P, eps, g, out)
+                assert all(v == 0.0 for v in outf), (P, eps, g, outf)
+    assert counted > 0 and stopped > 0
 
 
 def _copy_state(st):
@@ -404,3 +466,61 @@ def test_serial_step_equals_the_step_before_issue_22(law):
     assert not np.array_equal(g1, st.gear)
     if law == "frictional":
         assert np.count_nonzero(h1) > 0
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_parallel_step_equals_the_parallel_step_before_issue_22(threads):
+    """60 steps of advance_parallel (the corrector and the next predictor in the last region, the
+    octagon test) against the frozen pre-#22 parallel step (a predictor region per step, the box
+    test alone), with rebuilds inside the window, on 1 and 2 threads: the same bits."""
+    import numba
+
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    sim = Simulation.from_config(TINY, overrides={"schedule.settle_time": 0.2}, threads=1)
+    sim.run(until=0.25)
+    st = sim.stepper
+    b = st.nb
+    prm = st.prm.copy()
+    prm[K.P_OMEGA] = 1.0
+    prm[K.P_DRAG] = 0.0
+    prm[K.P_SKIN] *= 0.25
+    out = {}
+    for which in ("new", "old"):
+        gear, clock, force, nl_int = st.gear.copy(), st.clock.copy(), np.zeros_like(st.force_buf), b.nl_int.copy()
+        lists = (b.pairs.copy(), b.body_start.copy(), b.body_entries.copy(), b.nl_ref.copy(), nl_int,
+                 st.cell_start.copy(), b.cell_next.copy(), b.cell_tmp.copy(), np.zeros_like(st.wv),
+                 np.zeros_like(st.box), np.zeros_like(st.trig), b.cand.copy(), b.pX.copy(), b.pR.copy(),
+                 st.lX.copy(), st.lR.copy(), np.zeros_like(st.lane_force), force)
+        if which == "new":
+            status = E.advance_parallel(60, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
+                                        st.grain, st.species, st.driven, st.drive_ref, st.link_ij, st.link_blk,
+                                        st.link_start, st.link_entries, *lists, prm, clock, st.coef, b.hist,
+                                        st.pairs_old, st.hist_old)
+        else:
+            status = advance_parallel_before_22(60, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb,
+                                                st.size, st.grain, st.driven, st.drive_ref, st.link_ij, st.link_blk,
+                                                *lists, prm, clock, st.coef)
+        assert status == K.STATUS_OK
+        out[which] = (gear, force, clock, int(nl_int[2] - b.nl_int[2]))
+    (g1, f1, c1, r1), (g2, f2, c2, r2) = out["new"], out["old"]
+    assert r1 == r2 >= 1
+    assert np.array_equal(g1, g2) and np.array_equal(f1, f2) and c1[0] == c2[0]
+    assert not np.array_equal(g1, st.gear)
+
+
+def test_serial_step_of_no_steps_changes_nothing(settled_sim):
+    """advance_serial(0, …) leaves the state as it was (no predictor without a step)."""
+    st = settled_sim.stepper
+    gear_before = st.gear.copy()
+    g, f, c, h, r = _serial_steps(st, 0, old=False)
+    assert np.array_equal(g, gear_before) and r == 0
+
+
+def test_frames_write_the_octagon_the_tests_assume(settled_sim):
+    """engine.frames' box columns on a settled bed are _extents' (the boxes exactly; the diagonal
+    extents widened by prm[P_DOP], which the stepper sets from its longest edge)."""
+    st = settled_sim.stepper
+    assert st.prm[K.P_DOP] == E.dop_half_margin(st.verts) > 0.5 * E.DOP_MARGIN
+    wv, box = np.zeros_like(st.wv), np.zeros_like(st.box)
+    E.frames(st.gear, st.verts, wv, box, st.mass, st.prm, np.zeros_like(st.force_buf), st.trig.copy())
+    assert np.array_equal(box[:, 2:], _extents(wv, st.prm[K.P_DOP])[:, 2:])

@@ -25,6 +25,7 @@ P_CDAMP = 15      # triangle contacts: normal damping γ_n on the overlap rate (
 P_MU = 16         # triangle contacts: Coulomb μ
 P_KT = 17         # triangle contacts: tangential stiffness k_t (g/s²)
 P_GT = 18         # triangle contacts: tangential damping γ_t (g/s)
+P_DOP = 19        # squares: half the octagon pair test's margin, widening each body's diagonal extents (cm)
 NPRM = 20
 
 # triangle contact laws (prm[P_LAW]; models/squares/contact.py, friction.py)

@@ -45,8 +45,9 @@ from numba import njit, prange
 
 from ...integrate import (correct_body, correct_flat, correct_predict, fill_inverse_masses, predict_body, predict_flat,
                           predict_parallel)
+from ...geometry import COLLINEAR_TOL
 from ...simd_math import sincos
-from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU,
+from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DOP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU,
                                 P_OMEGA, P_Y, STATUS_OK)
 from ..common.drive import drive_all
 from ..common.gather import gather_parallel
@@ -66,14 +67,27 @@ LANES = 4
 # blocks, so the choice changes no result.
 PREDICTABLE_PAIRS = 12_000
 # box [N, BOX_COLS] per body (frames): cos φ, sin φ, x_min, x_max, y_min, y_max, then the extents
-# along the two diagonals, (x + y)_min, (x + y)_max, (x − y)_min, (x − y)_max (cm): with them the
-# pair test is an octagon (8-DOP) instead of a box, which stops about 60 % of the box-passing pairs
-# that do not overlap before the contact kernel (docs/PERFORMANCE.md, 2026-12-20, issue 22)
+# along the two diagonals, (x + y)_min, (x + y)_max, (x − y)_min, (x − y)_max (cm), each widened by
+# prm[P_DOP]: with them the pair test is an octagon (8-DOP) instead of a box, which stops about 60 %
+# of the box-passing pairs that do not overlap before the contact kernel (docs/PERFORMANCE.md,
+# 2026-12-20, issue 22)
 BOX_COLS = 10
-# a pair is stopped by a diagonal only when its extents are apart by more than this (cm): far above
-# the round-off of x ± y and above the contact kernel's collinear-edge tolerance (1e-8 of an edge,
-# geometry.tri_overlap_xy), so every pair stopped is one the kernel gives exactly zero
+# a pair is stopped by a diagonal only when its extents are apart by more than DOP_MARGIN plus four
+# times the contact kernel's collinear-edge tolerance times the longest edge (dop_half_margin): far
+# above the round-off of x ± y, and above the gap (≤ 2·COLLINEAR_TOL·edge) across which the kernel
+# can still count two triangles as touching along a shared edge line (geometry.tri_overlap_xy), so
+# every pair stopped is one the kernel gives exactly zero (tests/test_speed_paths.py)
 DOP_MARGIN = 1e-7
+
+
+def dop_half_margin(verts):
+    """prm[P_DOP] (cm) for bodies with body-frame vertices verts [N, 3, 2] (cm): half the octagon
+    test's margin, DOP_MARGIN / 2 + 2·COLLINEAR_TOL·(the longest edge)."""
+    import numpy as np
+
+    edges = verts - np.roll(verts, 1, axis=1)
+    longest = float(np.sqrt((edges ** 2).sum(axis=2)).max()) if len(verts) else 0.0
+    return 0.5 * DOP_MARGIN + 2.0 * COLLINEAR_TOL * longest
 
 
 @njit(cache=True, error_model="numpy")
@@ -122,10 +136,11 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
     box[i, 3] = x1
     box[i, 4] = y0
     box[i, 5] = y1
-    box[i, 6] = u0
-    box[i, 7] = u1
-    box[i, 8] = v0
-    box[i, 9] = v1
+    h = prm[P_DOP]
+    box[i, 6] = u0 - h
+    box[i, 7] = u1 + h
+    box[i, 8] = v0 - h
+    box[i, 9] = v1 + h
     # (no division once the settling drag is off, as after settling: m·0/δt is 0.0 itself)
     drag = mass[i] * prm[P_DRAG] / prm[P_DT] if prm[P_DRAG] != 0.0 else 0.0
     force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
@@ -137,7 +152,7 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
 def frames(gear, verts, wv, box, mass, prm, force, trig):
     """World vertices wv [N, 3, 2] of every body; box [N, BOX_COLS] = cos φ, sin φ, the axis-aligned
     bounding box (x_min, x_max, y_min, y_max, cm) and the extents along the diagonals (min and max
-    of x + y, of x − y, cm); force [N, 3] set to the external forces: gravity, and the settling
+    of x + y, of x − y, cm, widened by prm[P_DOP]); force [N, 3] set to the external forces: gravity, and the settling
     drag −m·c·v (only while the placed rows settle). trig [2, N] scratch."""
     body_trig(gear, trig[0], trig[1])
     for i in range(gear.shape[1]):
@@ -185,10 +200,9 @@ def boxes_apart(box, a, b):
 
 @njit(cache=True, inline="always")
 def diagonals_apart(box, a, b):
-    """True when the extents of bodies a and b along a diagonal (x + y or x − y) are more than
-    DOP_MARGIN apart: with boxes_apart, the octagon test."""
-    return ((box[a, 6] > box[b, 7] + DOP_MARGIN) | (box[b, 6] > box[a, 7] + DOP_MARGIN)
-            | (box[a, 8] > box[b, 9] + DOP_MARGIN) | (box[b, 8] > box[a, 9] + DOP_MARGIN))
+    """True when the extents of bodies a and b along a diagonal (x + y or x − y), each widened by
+    prm[P_DOP] in frames, do not meet: with boxes_apart, the octagon test."""
+    return (box[a, 6] > box[b, 7]) | (box[b, 6] > box[a, 7]) | (box[a, 8] > box[b, 9]) | (box[b, 8] > box[a, 9])
 
 
 @njit(cache=True)
@@ -213,8 +227,9 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
     """Structure-of-arrays block of the listed pairs lo..hi−1 whose bounding octagons overlap
     (boxes_apart, diagonals_apart): their indices into cand[0:m] and their vertices, centroids and
     sizes into columns 0..m−1 of X (rows as in contact.contact_forces_soa). Returns m. Keeps the
-    pair order. A pair left out is one whose triangles are apart, for which the contact kernel
-    gives exactly zero, so the forces are the same bits as with every pair in the block.
+    pair order. A pair left out is one whose triangles are apart by more than the margin
+    (dop_half_margin), for which the contact kernel gives exactly zero, so the forces are the same
+    bits as with every pair in the block.
 
     Three passes: the box test compacts the passing indices without a branch, the diagonal test
     compacts those again, then their data are gathered. Bounding boxes are tighter than the list's

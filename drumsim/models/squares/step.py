@@ -42,6 +42,7 @@ class SquaresStepper(Stepper):
         self.prm[K.P_MU] = cfg["contact.friction"]
         self.prm[K.P_KT] = cfg["contact.tangential_stiffness"]
         self.prm[K.P_GT] = cfg["contact.tangential_damping"]
+        self.prm[K.P_DOP] = E.dop_half_margin(self.verts)
         self.frictional = self.law != K.CONTACT_PAPER
         for b in (self.nb, self.nb_api):
             # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*); the
