@@ -5,7 +5,7 @@ Cases (``--cases``; each at Ω = 0.5 1/s, grains of P uniform in [0.1, 0.2] cm):
 
     legacy     250 grains, D = 4 cm, 25 g/cm², δt = 2e-5 s: the bench before the fidelity study
                (0.3 s of settling and 0.2 s of spin-up), for continuity
-    n250       250 grains, D = 4.62 cm  } the default grains (4 g/cm², δt = "auto" = 6.4e-6 s),
+    n250       250 grains, D = 4.62 cm  } the default grains (4 g/cm², δt = "auto" = 8.5e-6 s),
     n1000      1,000 grains, D = 9.25 cm } D grown with √N so that the fill stays 0.5, the wall
     n2000      2,000 grains, D = 13.1 cm } ring grown with D; settled until at rest, then 0.2 s turning
     friction   n250 under the frictional contact law (contact.law = "frictional": μ = 0.5, γ_n for
@@ -100,12 +100,13 @@ def case_simulation(name: str, threads: int = 1):
     c = CASES[name]
     config = ROOT / "configs" / c["config"]
     cfg = load_config(config, c["over"])
-    # keyed by the case (the config file and the overrides), not by the code: so that an older
-    # checkout of drumsim can be timed on the same state (profile_step.py, "before" figures);
-    # remove the cache after a change to how scenarios are built
-    text = config.read_text() + json.dumps(c["over"], sort_keys=True)
-    path = CACHE / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.npz"
+    # keyed by the case (the config file and the overrides) and the step it resolves to (the Gear
+    # stack holds δt^k/k!·x^(k): a state made at another δt is not this case's), not by the code:
+    # so that an older checkout of drumsim can be timed on the same state (profile_step.py,
+    # "before" figures); remove the cache after a change to how scenarios are built
     sim = Simulation(cfg, threads=threads, parallel=threads > 1)
+    text = config.read_text() + json.dumps(c["over"], sort_keys=True) + f"dt={sim.dt!r}"
+    path = CACHE / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.npz"
     if path.exists():
         try:
             z = np.load(path)
