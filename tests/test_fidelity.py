@@ -42,8 +42,10 @@ def test_auto_dt_is_the_safety_fraction_of_the_largest_stable_step(rho):
 
 
 def test_auto_dt_follows_the_safety_key_and_the_density():
+    from drumsim.config import DT_SAFETY
+
     a = resolved_config(PAPER, {"grains.density": 4.0})["time.dt"]
-    b = resolved_config(PAPER, {"grains.density": 4.0, "time.dt_safety": 0.3})["time.dt"]
+    b = resolved_config(PAPER, {"grains.density": 4.0, "time.dt_safety": DT_SAFETY / 2})["time.dt"]
     c = resolved_config(PAPER, {"grains.density": 16.0})["time.dt"]
     assert b == pytest.approx(a / 2, rel=0.1)
     assert c > 1.7 * a            # the beams' frequencies fall as ρ^(−1/2): δt_max grows faster than √ρ
