@@ -339,20 +339,20 @@ def test_compound_forces_balance_and_match_the_kernels(monkeypatch):
 
 
 def test_serial_and_parallel_drivers_agree(monkeypatch):
-    # compound grains above, free disks below, all inside a ring: every kind of pair and spring
+    # compound grains inside a ring: grain–grain and grain–wall pairs and springs. (The compound
+    # stepper takes grain g to be bodies 5g … 5g + 4: free disks do not belong in its scenario, and
+    # the parallel step refuses a ring disk inside a grain's range; test_disks_parallel.py holds
+    # the disks model's parallel step too.)
     rng = np.random.default_rng(3)
-    grains = [(c + np.array([0.0, 0.4]), P, a) for c, P, a in _compound_pile(rng, 10)]
-    pos, rad = _random_disk_pile(rng, 40)
-    keep = [k for k, p in enumerate(pos) if p[1] < -0.25 and np.hypot(*p) < 0.9]
-    sc = disk_bodies([pos[k] for k in keep], [rad[k] for k in keep], wall_pos=ring(40, 0.15, 1.1),
-                     compound=grains)
+    grains = [(c + np.array([0.0, -0.3]), P, a) for c, P, a in _compound_pile(rng, 12)]
+    sc = disk_bodies([], [], wall_pos=ring(40, 0.15, 1.1), compound=grains)
     nfree = sc.n_bodies - 40
     vel = np.r_[np.random.default_rng(1).normal(0, 10, (nfree, 2)), np.zeros((40, 2))]
     sims = [custom_sim(monkeypatch, sc, shape="compound", threads=2, parallel=par) for par in (False, True)]
     for sim in sims:
         sim.set_state(velocity=vel)   # evaluates the forces on the API pair list
         b = sim.nb_api
-        assert len(keep) >= 5 and np.count_nonzero(b.pair_out[:b.nl_int[0], 4]) >= 15
+        assert np.count_nonzero(b.pair_out[:b.nl_int[0], 4]) >= 15
         sim.run(20)
     a, b = sims[0].gear, sims[1].gear
     assert sims[1].parallel and not sims[0].parallel

@@ -6,9 +6,14 @@ that loop over all bodies, pairs, springs or grains; inside those loops only sca
 called (``forces.disk_contact``, ``spring_force_energy``), because passing arrays into a
 function per item makes Numba reference-count them. ``advance_disks_serial`` adds each pair's and
 spring's force straight into ``force`` in the canonical pair order; ``advance_disks_parallel``
-computes per-pair and per-spring rows over Numba's threads and gathers them per body through the
-CSR indices in a fixed order (no parallel loop scatters; the sums do not depend on the thread
-count). The two agree to round-off. The parallel kernels are distinct functions (docs/ARCHITECTURE.md, "Pitfalls").
+runs two parallel regions per step, as the squares' step: the listed pairs cut into ``LANES``
+ranges, each lane scatter-adding into its own force buffer, then one region per body (per compound
+grain) that sums the lanes in lane order, adds the grain's springs and couple, corrects, and
+predicts the next step (with the grain's spin and the pair-list check). Which lane adds what
+depends on LANES alone, so the sums do not depend on the thread count. The two drivers agree to
+round-off. ``evaluate_forces_disks`` (the API's and the observables' forces) still writes per-pair
+and per-spring rows and gathers them through the CSR indices: it needs the rows. The parallel
+kernels are distinct functions (docs/ARCHITECTURE.md, "Pitfalls").
 
 Contact law: paper Eqs. 2–6 with m_eff = 1/(1/m_a + 1/m_b), so a driven wall disk (inverse mass 0)
 gives m_eff = m of the grain disk (``forces.disk_wall_force``). Wall disks move with the ring
@@ -27,6 +32,8 @@ Arrays (N bodies, L springs, K pair capacity, Gc compound grains; see models/squ
     driven [D], drive_ref [D, 3]
     link_ij [L, 2], link_par [L, 9] (kind, L0 cm, k dyn/cm, c g/s, 0…), link_start [N+1], link_entries [2L]
     pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp   (neighbours)
+    lane_force [LANES, N, 3]   the parallel step's force lanes (zeros between steps)
+    cg_link_start [Gc+1]   first spring of each compound grain (its springs join its own bodies)
     pair_out [K, 7]   per pair: force on b (x, y) dyn, torques on a and on b dyn·cm, overlap ξ cm,
                       ξ / smaller size, 0 (disks have no containment fallback)
     link_out [L, 5]   per spring: force on A (x, y) dyn, 0, 0, elastic energy erg
@@ -39,14 +46,18 @@ import math
 
 from numba import njit, prange
 
-from ...integrate import correct, correct_parallel, predict, predict_parallel
-from ..common.constants import P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA, STATUS_OK
+from ...integrate import correct, correct_body, predict, predict_body
+from ..common.constants import (P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA,
+                                P_SKIN, STATUS_OK)
 from ..common.drive import drive_all as drive_walls
 from ..common.gather import gather_parallel
 from ..common.rebuild import maybe_rebuild as rebuild
 from .forces import disk_contact, spring_force_energy
 
 SQRT_HALF = math.sqrt(0.5)
+# the parallel step's force lanes (advance_disks_parallel), each with its own force buffer: the
+# sums depend on this number, not on the thread count (as the squares' engine.LANES)
+LANES = 4
 
 
 # ------------------------------------------------------------------------------------------------
@@ -211,7 +222,7 @@ def springs_scatter(link_ij, link_par, gear, inv_dt, link_out, force):
 
 
 # ------------------------------------------------------------------------------------------------
-# parallel per-step kernels: rows, then gather
+# the evaluator's parallel kernels: rows, then gather (evaluate_forces_disks)
 # ------------------------------------------------------------------------------------------------
 
 
@@ -273,6 +284,195 @@ def springs_rows_parallel(link_ij, link_par, gear, inv_dt, link_out):
 
 
 # ------------------------------------------------------------------------------------------------
+# parallel step: force lanes, then one region per body (or grain) that sums, corrects and predicts
+# ------------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _pairs_range(pairs, lo, hi, gear, rb, inv_mass, grain, cg_state, prm, f):
+    """Pairs lo..hi−1 of the list scatter-added into the lane buffer f [N, 3], each pair's force the
+    same arithmetic as pairs_scatter's."""
+    ncg = cg_state.shape[0]
+    inv_dt = 1.0 / prm[P_DT]
+    Y = prm[P_DISK_Y]
+    gn = prm[P_DISK_GN]
+    gs = prm[P_DISK_GS]
+    mu = prm[P_DISK_MU]
+    for k in range(lo, hi):
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        xa = gear[0, a, 0]
+        ya = gear[0, a, 1]
+        xb = gear[0, b, 0]
+        yb = gear[0, b, 1]
+        dx = xa - xb
+        dy = ya - yb
+        r = rb[a] + rb[b]
+        if dx * dx + dy * dy >= r * r:
+            continue
+        ga = grain[a]
+        gb = grain[b]
+        wa = cg_state[ga, 2] if (ga >= 0 and ga < ncg) else gear[1, a, 2] * inv_dt
+        wb = cg_state[gb, 2] if (gb >= 0 and gb < ncg) else gear[1, b, 2] * inv_dt
+        fx, fy, ta, tb, ov = disk_contact(
+            xa, ya, gear[1, a, 0] * inv_dt, gear[1, a, 1] * inv_dt, wa, rb[a],
+            xb, yb, gear[1, b, 0] * inv_dt, gear[1, b, 1] * inv_dt, wb, rb[b],
+            1.0 / (inv_mass[a] + inv_mass[b]), Y, gn, gs, mu)
+        f[a, 0] += fx
+        f[a, 1] += fy
+        f[a, 2] += ta
+        f[b, 0] -= fx
+        f[b, 1] -= fy
+        f[b, 2] += tb
+
+
+@njit(cache=True, parallel=True)
+def forces_lanes_disks_parallel(pairs, npairs, gear, rb, inv_mass, grain, cg_state, prm, lane_force):
+    """The parallel step's force region: the listed pairs cut into LANES contiguous ranges of equal
+    count (lane l takes pairs l·K/LANES … (l+1)·K/LANES − 1), each lane scatter-adding into its own
+    buffer lane_force [LANES, N, 3], which must hold zeros (bodies_disks_parallel leaves them so).
+    Which lane adds what depends on LANES and the list alone, not on the number of threads. (The
+    springs join bodies of one grain and are added per grain in bodies_disks_parallel.)"""
+    for lane in prange(LANES):
+        _pairs_range(pairs, lane * npairs // LANES, (lane + 1) * npairs // LANES, gear, rb, inv_mass, grain,
+                     cg_state, prm, lane_force[lane])
+
+
+@njit(cache=True, parallel=True)
+def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass, inv_mass, inv_inertia, prm,
+                          cg_start, cg_state, cg_link_start, link_ij, link_par, nl_ref, half_dt2, coef):
+    """The parallel step's per-body region, over units: each compound grain (its bodies
+    cg_start[g] … cg_start[g+1] − 1) is one unit, every other body one unit of its own.
+
+    ``do_correct``: force = gravity and drag (``external``'s arithmetic, at the predicted state) +
+    the lanes in lane order (each lane entry set back to 0 once read), + the grain's springs
+    (links cg_link_start[g] … cg_link_start[g+1] − 1, which join bodies of grain g alone;
+    ``springs_scatter``'s arithmetic); a grain's contact torques handed to it as a couple
+    (``grain_couples``); then the corrector. Without do_correct the lanes are zeroed. ``do_predict``:
+    then the next step's predictor, each grain's spin
+    (``grain_spins``, into cg_state) from its predicted bodies, and the pair-list check of the bodies
+    that are not driven (inverse mass ≠ 0; the driver checks the driven ones after the ring drive).
+    Returns how many of those moved more than skin/2 since the list's build (0 without do_predict).
+    The drive touches no grain body, so the spins here are the ones the serial step computes after it.
+    """
+    ncg = cg_start.shape[0] - 1
+    first = cg_start[ncg]
+    n = gear.shape[1]
+    drag = prm[P_DRAG] / prm[P_DT]
+    gx = prm[P_GX]
+    gy = prm[P_GY]
+    inv_dt = 1.0 / prm[P_DT]
+    half = 0.5 * prm[P_SKIN]
+    moved = 0
+    for u in prange(ncg + n - first):
+        if u < ncg:
+            lo = cg_start[u]
+            hi = cg_start[u + 1]
+        else:
+            lo = first + u - ncg
+            hi = lo + 1
+        m_u = 0
+        if do_correct:
+            for a in range(lo, hi):
+                s0 = mass[a] * (gx - drag * gear[1, a, 0])
+                s1 = mass[a] * (gy - drag * gear[1, a, 1])
+                s2 = 0.0
+                for lane in range(LANES):
+                    s0 += lane_force[lane, a, 0]
+                    s1 += lane_force[lane, a, 1]
+                    s2 += lane_force[lane, a, 2]
+                    lane_force[lane, a, 0] = 0.0
+                    lane_force[lane, a, 1] = 0.0
+                    lane_force[lane, a, 2] = 0.0
+                force[a, 0] = s0
+                force[a, 1] = s1
+                force[a, 2] = s2
+            if u < ncg:   # springs_scatter, this grain's springs
+                for l in range(cg_link_start[u], cg_link_start[u + 1]):
+                    a = link_ij[l, 0]
+                    b = link_ij[l, 1]
+                    fx, fy, _ = spring_force_energy(
+                        gear[0, a, 0], gear[0, a, 1], gear[1, a, 0] * inv_dt, gear[1, a, 1] * inv_dt,
+                        gear[0, b, 0], gear[0, b, 1], gear[1, b, 0] * inv_dt, gear[1, b, 1] * inv_dt,
+                        link_par[l, 1], link_par[l, 2], link_par[l, 3])
+                    force[a, 0] += fx
+                    force[a, 1] += fy
+                    force[b, 0] -= fx
+                    force[b, 1] -= fy
+            if u < ncg:   # grain_couples
+                tau = 0.0
+                for a in range(lo, hi):
+                    tau += force[a, 2]
+                    force[a, 2] = 0.0
+                s = tau * cg_state[u, 3]
+                xc = cg_state[u, 0]
+                yc = cg_state[u, 1]
+                for a in range(lo, hi):
+                    force[a, 0] -= s * mass[a] * (gear[0, a, 1] - yc)
+                    force[a, 1] += s * mass[a] * (gear[0, a, 0] - xc)
+            for a in range(lo, hi):
+                correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, a)
+        else:
+            for a in range(lo, hi):
+                for lane in range(LANES):
+                    lane_force[lane, a, 0] = 0.0
+                    lane_force[lane, a, 1] = 0.0
+                    lane_force[lane, a, 2] = 0.0
+        if do_predict:
+            for a in range(lo, hi):
+                predict_body(gear, a)
+                if inv_mass[a] != 0.0:
+                    dx = gear[0, a, 0] - nl_ref[a, 0]
+                    dy = gear[0, a, 1] - nl_ref[a, 1]
+                    if dx * dx + dy * dy > half * half:
+                        m_u += 1
+            if u < ncg:   # grain_spins
+                m_tot = 0.0
+                sx = 0.0
+                sy = 0.0
+                spx = 0.0
+                spy = 0.0
+                for a in range(lo, hi):
+                    m = mass[a]
+                    m_tot += m
+                    sx += m * gear[0, a, 0]
+                    sy += m * gear[0, a, 1]
+                    spx += m * gear[1, a, 0]
+                    spy += m * gear[1, a, 1]
+                xc = sx / m_tot
+                yc = sy / m_tot
+                vxc = spx / m_tot
+                vyc = spy / m_tot
+                ang = 0.0
+                inertia = 0.0
+                for a in range(lo, hi):
+                    m = mass[a]
+                    rx = gear[0, a, 0] - xc
+                    ry = gear[0, a, 1] - yc
+                    ang += m * (rx * (gear[1, a, 1] - vyc) - ry * (gear[1, a, 0] - vxc))
+                    inertia += m * (rx * rx + ry * ry)
+                cg_state[u, 0] = xc
+                cg_state[u, 1] = yc
+                cg_state[u, 2] = ang * inv_dt / inertia
+                cg_state[u, 3] = 1.0 / inertia
+        moved += m_u
+    return moved
+
+
+@njit(cache=True)
+def driven_moved(gear, driven, nl_ref, prm):
+    """True when a driven body has moved more than skin/2 since the pair list's build."""
+    half = 0.5 * prm[P_SKIN]
+    for d in range(driven.shape[0]):
+        i = driven[d]
+        dx = gear[0, i, 0] - nl_ref[i, 0]
+        dy = gear[0, i, 1] - nl_ref[i, 1]
+        if dx * dx + dy * dy > half * half:
+            return True
+    return False
+
+
+# ------------------------------------------------------------------------------------------------
 # drivers
 # ------------------------------------------------------------------------------------------------
 
@@ -306,32 +506,39 @@ def advance_disks_serial(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, gr
 
 
 @njit(cache=True)
-def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, grain, driven,
-                           drive_ref, link_ij, link_par, link_start, link_entries, pairs, body_start,
-                           body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp, pair_out,
-                           link_out, force, cg_start, cg_state, prm, clock, coef):
-    """Same as advance_disks_serial with the body, pair and spring loops over Numba's threads.
-
-    The per-grain kernels are serial: they are a few flops per disk and run in canonical order."""
+def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, grain, driven, drive_ref,
+                           link_ij, link_par, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
+                           cell_next, cell_tmp, lane_force, force, cg_start, cg_state, cg_link_start, prm, clock,
+                           coef):
+    """Same as advance_disks_serial over Numba's threads, in two parallel regions per step: the
+    pairs' force lanes (forces_lanes_disks_parallel) and the per-body region (bodies_disks_parallel:
+    the sum of the lanes, the grains' springs and couples, the corrector, and the next step's
+    predictor, grain spins and pair-list check). The ring drive, the driven bodies' list check and
+    the rebuild run on one thread between them. lane_force [LANES, N, 3] scratch (zeroed here
+    first); cg_link_start [Gc+1] the first spring of each compound grain (the springs of grain g
+    join its own bodies). Equal to advance_disks_serial to round-off (the lanes' partial sums), and
+    the same on any thread count. The driven bodies must be exactly those of inverse mass 0 (the
+    list check of the others is in the per-body region), none of them in a compound grain."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
-    for _ in range(nsteps):
-        predict_parallel(gear)
+    moved = 0
+    if nsteps > 0:
+        moved = bodies_disks_parallel(False, True, force, lane_force, gear, mass, inv_mass, inv_inertia, prm,
+                                      cg_start, cg_state, cg_link_start, link_ij, link_par, nl_ref, half_dt2, coef)
+    for step in range(nsteps):
         clock[0] += omega * dt
         drive_walls(gear, driven, drive_ref, clock[0], omega, dt)
-        st = rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                     cell_start, cell_next, cell_tmp, False, True)
-        if st != STATUS_OK:
-            return st
-        grain_spins(cg_start, gear, mass, inv_dt, cg_state)
-        pairs_rows_parallel(pairs, nl_int[0], gear, rb, size, inv_mass, grain, cg_state, prm, pair_out)
-        springs_rows_parallel(link_ij, link_par, gear, inv_dt, link_out)
-        external(gear, mass, prm, force)
-        gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
-        grain_couples(cg_start, gear, mass, cg_state, force)
-        correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+        if moved > 0 or driven_moved(gear, driven, nl_ref, prm):
+            st = rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                         cell_start, cell_next, cell_tmp, True, False)
+            if st != STATUS_OK:
+                return st
+        forces_lanes_disks_parallel(pairs, nl_int[0], gear, rb, inv_mass, grain, cg_state, prm, lane_force)
+        moved = bodies_disks_parallel(True, step + 1 < nsteps, force, lane_force, gear, mass, inv_mass,
+                                      inv_inertia, prm, cg_start, cg_state, cg_link_start, link_ij, link_par,
+                                      nl_ref, half_dt2, coef)
     grain_orientations(cg_start, gear, mass, inv_dt, cg_state)
     return STATUS_OK
 
