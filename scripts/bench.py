@@ -13,6 +13,9 @@ Cases (``--cases``; each at Ω = 0.5 1/s, grains of P uniform in [0.1, 0.2] cm):
                n250 δt: against the LAMMPS rounded polygons, which have friction, and against n250
     disks      250 disks, D = 4 cm, δt = 2e-5 s (configs/compare/disks.toml), against LAMMPS disks
     compound   250 compound grains, the same drum and δt, against LAMMPS disks
+    disks1000, disks2000, compound1000, compound2000
+               the disk models in the comparison drum grown with √N at fill 0.5 (D = 8.08, 11.43 cm
+               for disks, 8.25, 11.67 cm for compound grains; the wall ring "auto"), settled 0.5 s
 
 Every case's starting state is computed once and kept in ~/.cache/drumsim/bench/ (keyed by the
 resolved configuration), so a bench run times steps, not settling. The peer,
@@ -27,7 +30,7 @@ the best and the median round, and the BENCH lines (docs/CLI.md "BENCH lines", d
 steps/s, triangle- (or particle-) steps/s and ns per triangle-step (bodies of the grains only, as the
 peers count).
 
-    python scripts/bench.py [--cases legacy n250 friction n1000 n2000 disks compound] [--rounds 3]
+    python scripts/bench.py [--cases legacy n250 friction n1000 n2000 disks compound disks1000 …] [--rounds 3]
                             [--threads 1 2] [--steps-scale 1.0] [--no-peer]
 
 The peer's Python (with the ``lammps`` wheel) is taken from $PEER_PYTHON, else
@@ -64,6 +67,15 @@ def _grown(n: int) -> dict:
     return {"grains.n_grains": n, "drum.diameter": d, "drum.wall_elements": int(round(WALL0 * d / D0))}
 
 
+def _grown_disks(n: int, n0: int) -> dict:
+    """The comparison drum (configs/compare/, D0 = 4 cm, which holds n0 grains of the shape at fill
+    0.5) grown to n grains at the same fill: D ∝ √N; its wall ring ("auto") grows with D."""
+    return {"grains.n_grains": n, "drum.diameter": round(D0 * math.sqrt(n / n0), 2)}
+
+
+# grains of the disk models in the 4 cm comparison drum at fill 0.5 (configs/compare/*.toml)
+N0_DISKS, N0_COMPOUND = 245, 235
+
 _TURN = {"schedule.omega_min": OMEGA, "schedule.omega_max": OMEGA, "schedule.branches": "up",
          "schedule.relax_time": SPINUP, "schedule.stage_time": 1000.0}
 CASES = {
@@ -85,6 +97,15 @@ CASES = {
                      over={**_TURN, "grains.n_grains": 250, "schedule.settle_time": 0.3,
                            "schedule.settle_speed": 0.0}),
 }
+# the disk models grown (issue 22): settled for 0.5 s (a deeper bed falls further), then SPINUP turning
+for _n, _steps in ((1000, 10000), (2000, 5000)):
+    CASES[f"disks{_n}"] = dict(shape="disks", config="compare/disks.toml", steps=_steps, peer="disks",
+                               over={**_TURN, **_grown_disks(_n, N0_DISKS), "schedule.settle_time": 0.5,
+                                     "schedule.settle_speed": 0.0})
+    CASES[f"compound{_n}"] = dict(shape="compound", config="compare/compound.toml", steps=_steps // 2, peer="disks",
+                                  over={**_TURN, **_grown_disks(_n, N0_COMPOUND), "schedule.settle_time": 0.5,
+                                        "schedule.settle_speed": 0.0})
+
 
 def case_simulation(name: str, threads: int = 1):
     """A Simulation of case ``name`` at its cached starting state (made and cached on first use:
@@ -147,13 +168,15 @@ print("RESULT " + json.dumps({"wall_s": wall, "grain_bodies": grains, "bodies": 
 """
 
 
-def bench_case(name: str, threads: int, steps: int) -> dict:
+def bench_case(name: str, threads: int, steps: int, tree: str | Path | None = None) -> dict:
     """Time ``steps`` steps of case ``name`` on ``threads`` Numba threads (1: the serial path, more:
-    the parallel path) in a fresh process. Returns the BENCH fields."""
+    the parallel path) in a fresh process, with the drumsim of checkout ``tree`` (default: this
+    one; the child runs in that directory, which comes first on its sys.path). Returns the BENCH
+    fields."""
     c = CASES[name]
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1")
     out = subprocess.run([sys.executable, "-c", CHILD, name, str(steps), str(threads), str(Path(__file__).parent)],
-                         capture_output=True, text=True, env=env, cwd=ROOT, check=False)
+                         capture_output=True, text=True, env=env, cwd=tree or ROOT, check=False)
     m = re.search(r"RESULT (.*)", out.stdout)
     if not m:
         raise RuntimeError(f"benchmark {name}/threads={threads} failed:\n{out.stderr[-2000:]}")

@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
 """Two checkouts of drumsim timed side by side (before and after a change): for each round and
 case, the "before" tree then the "after" tree, each a fresh process of scripts/bench.py's
-``bench_case`` with that tree first on PYTHONPATH, on one thread. The same-round pairs meet the
-same machine, which is what makes the ratio mean something on a shared VM.
+``bench_case`` run in that tree (its working directory, so that its drumsim is the one imported:
+PYTHONPATH alone came after the child's working directory, this script's own tree, on sys.path), on
+each ``--threads`` count. The same-round pairs meet the same machine, which is what makes the ratio
+mean something on a shared VM.
 
     python scripts/bench_ab.py BEFORE_TREE AFTER_TREE [--cases n250 disks compound] [--rounds 3]
-                               [--steps-scale 1.0]
+                               [--steps-scale 1.0] [--threads 1 2]
 
 BEFORE_TREE, AFTER_TREE: checkouts (e.g. ``git worktree add --detach ../before c7c696a``). Prints
-steps/s per round and per case the best, the median and the after/before ratio of the medians.
+steps/s per round and per case the best, the median and the after/before same-round ratio; with
+several thread counts also each tree's threads/1-thread same-round ratio.
 """
 
 from __future__ import annotations
@@ -30,22 +33,40 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", nargs="+", default=["n250", "disks", "compound"], choices=sorted(bench.CASES))
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--steps-scale", type=float, default=1.0)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1],
+                    help="thread counts (more than 1: the parallel path), each timed in every round")
     a = ap.parse_args(argv)
     trees = {"before": str(Path(a.before).resolve()), "after": str(Path(a.after).resolve())}
     res: dict = {}
     for r in range(a.rounds):
         for name in a.cases:
-            for label, tree in trees.items():
-                os.environ["PYTHONPATH"] = tree
-                out = bench.bench_case(name, 1, int(bench.CASES[name]["steps"] * a.steps_scale))
-                res.setdefault((name, label), []).append(out["steps_per_s"])
-                print(f"round {r + 1} {name} {label}: {out['steps_per_s']:.1f} steps/s", flush=True)
-    print("| case | before: best, median (steps/s) | after: best, median | after/before (medians, bests) |")
-    print("|---|---|---|---|")
+            for t in a.threads:
+                for label, tree in trees.items():
+                    # the child runs in ``tree``, so that its drumsim is imported (PYTHONPATH alone
+                    # comes after the child's working directory on sys.path)
+                    os.environ["PYTHONPATH"] = tree
+                    out = bench.bench_case(name, t, int(bench.CASES[name]["steps"] * a.steps_scale), tree=tree)
+                    res.setdefault((name, t, label), []).append(out["steps_per_s"])
+                    print(f"round {r + 1} {name} threads={t} {label}: {out['steps_per_s']:.1f} steps/s", flush=True)
+    print("| case | threads | before: best, median (steps/s) | after: best, median | after/before (same-round median, "
+          "bests) |")
+    print("|---|---|---|---|---|")
     for name in a.cases:
-        b, f = res[(name, "before")], res[(name, "after")]
-        print(f"| {name} | {max(b):,.0f}, {statistics.median(b):,.0f} | {max(f):,.0f}, {statistics.median(f):,.0f} | "
-              f"{statistics.median(f) / statistics.median(b):.3f}, {max(f) / max(b):.3f} |")
+        for t in a.threads:
+            b, f = res[(name, t, "before")], res[(name, t, "after")]
+            same = statistics.median(x / y for x, y in zip(f, b))
+            print(f"| {name} | {t} | {max(b):,.0f}, {statistics.median(b):,.0f} | {max(f):,.0f}, "
+                  f"{statistics.median(f):,.0f} | {same:.3f}, {max(f) / max(b):.3f} |")
+    if len(a.threads) > 1 and 1 in a.threads:
+        print("| case | threads | before: threads/1 thread (same-round median) | after |")
+        print("|---|---|---|---|")
+        for name in a.cases:
+            for t in a.threads:
+                if t == 1:
+                    continue
+                ratios = {label: statistics.median(x / y for x, y in zip(res[(name, t, label)], res[(name, 1, label)]))
+                          for label in trees}
+                print(f"| {name} | {t} | {ratios['before']:.2f} | {ratios['after']:.2f} |")
     return 0
 
 
