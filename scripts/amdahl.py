@@ -4,10 +4,11 @@
 Each part of a model's parallel step (``advance_parallel`` for squares, ``advance_disks_parallel``
 for disks and compound grains) is timed alone on a frozen state of a bench case (scripts/bench.py:
 its cached starting states), on one thread, every kernel ``--reps`` times inside one compiled loop
-(profile_step.py's method). The parts are either serial (the ring drive, the pair-list check the
+(profile_step.py's method; a kernel that changes the state it reads, such as the corrector,
+from the same state every call, the copy's time subtracted). The parts are either serial (the ring drive, the pair-list check the
 driver runs on one thread, the rebuild, amortised over the measured rebuild interval, the per-call
-work of the driver, and Python's overhead per call of ``Simulation.advance`` at the run's sample
-interval, which is how often a run returns to Python) or parallel regions. Then
+work of the driver and Python's overhead per call, at the run's sample interval, which is how
+often a run returns to Python) or parallel regions. Then
 
     s = serial / (serial + parallel),   speed-up on p cores  S(p) ≤ 1 / (s + (1 − s)/p)
 
@@ -73,6 +74,34 @@ def _repeat(reps, kernel, args):
         kernel(*args)
 
 
+@njit
+def _repeat_from(reps, kernel, args, state, start):
+    """kernel(*args) ``reps`` times, each from state[:] = start (a kernel that changes the state
+    it reads, as the corrector and predictor do, would otherwise run on a drifting state)."""
+    for _ in range(reps):
+        state[:] = start
+        kernel(*args)
+
+
+@njit
+def _copies(reps, state, start):
+    for _ in range(reps):
+        state[:] = start
+
+
+def timed_from(kernel, *args, state, reps):
+    """µs per call of kernel(*args) from the same ``state`` every call (the copy's time taken off)."""
+    start = state.copy()
+    _repeat_from(1, kernel, args, state, start)
+    _copies(1, state, start)
+    t0 = clock()
+    _repeat_from(reps, kernel, args, state, start)
+    t1 = clock()
+    _copies(reps, state, start)
+    t2 = clock()
+    return max((t1 - t0) - (t2 - t1), 0.0) / reps * 1e6
+
+
 def timed(kernel, *args, reps):
     """µs per call of kernel(*args) over ``reps`` calls after a compiling one."""
     _repeat(1, kernel, args)
@@ -101,26 +130,15 @@ def _drive(gear, driven, drive_ref, clock, omega, dt):
     drive_all(gear, driven, drive_ref, clock[0], omega, dt)
 
 
-@njit
-def _step_of_call(cg_start, gear, mass, inv_dt, cg_state):
-    """What advance_disks_parallel does once per call: the grains' orientations."""
-    ED.grain_orientations(cg_start, gear, mass, inv_dt, cg_state)
-
-
-def _python_overhead(sim, st):
-    """µs of Python per call of Simulation.advance(1), less the kernel's own step (so: the cost of
-    returning to Python once)."""
-    sim.advance(1)
-    n = 200
+def _call_overhead(sim, n=300):
+    """µs per call of the driver that advances no step (Simulation._advance(0): Python, the
+    dispatch of the driver's arguments, and the driver's per-call work, the compound grains'
+    orientations): what a run pays each time it returns to Python."""
+    sim._advance(0)
     t0 = clock()
     for _ in range(n):
-        sim.advance(1)
-    per_call = (clock() - t0) / n * 1e6
-    k = 2000
-    t0 = clock()
-    sim.advance(k)
-    per_step = (clock() - t0) / k * 1e6
-    return max(per_call - per_step, 0.0), per_step
+        sim._advance(0)
+    return (clock() - t0) / n * 1e6
 
 
 def profile(name, reps):
@@ -159,14 +177,14 @@ def profile(name, reps):
                         b.body_entries.copy(), np.ascontiguousarray(ref), b.nl_int.copy(), st.cell_start.copy(),
                         b.cell_next.copy(), b.cell_tmp.copy(), reps=reps)
         serial["pair-list check (all bodies)"] = t_check
-        parallel["predict"] = timed(predict_parallel, g, reps=reps)
+        parallel["predict"] = timed_from(predict_parallel, g, state=g, reps=reps)
         parallel["frames"] = timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass,
                                    st.prm, f, st.trig.copy(), reps=reps)
         lanes["force lanes (pairs, links)"] = timed(
             E.forces_lanes_parallel, b.pairs, npairs, st.gear, st.wv, st.box, st.size, st.prm[K.P_Y], b.cand,
             b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, st.prm, b.hist, reps=reps)
-        parallel["sum lanes, correct"] = timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
-                                               st.inv_inertia, half_dt2, st.coef, reps=reps)
+        parallel["sum lanes, correct"] = timed_from(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
+                                                    st.inv_inertia, half_dt2, st.coef, state=g, reps=reps)
     else:
         serial["pair-list check (driven bodies)"] = timed(ED.driven_moved, st.gear, st.driven,
                                                           np.ascontiguousarray(ref), st.prm, reps=reps)
@@ -174,17 +192,14 @@ def profile(name, reps):
             ED.forces_lanes_disks_parallel, b.pairs, npairs, st.gear, st.rb, st.inv_mass, st.grain,
             st.cg_state.copy(), st.prm, st.lane_force, reps=reps)
         # correct then predict on a copy: the state drifts over the repetitions, the work does not
-        parallel["sum lanes, springs, couples, correct, predict, spins, check"] = timed(
+        parallel["sum lanes, springs, couples, correct, predict, spins, check"] = timed_from(
             ED.bodies_disks_parallel, True, True, f, st.lane_force, g, st.mass, st.inv_mass, st.inv_inertia,
             st.prm, st.cg_start, st.cg_state.copy(), st.cg_link_start, st.link_ij, st.link_par,
-            np.ascontiguousarray(ref), half_dt2, st.coef, reps=reps)
+            np.ascontiguousarray(ref), half_dt2, st.coef, state=g, reps=reps)
     serial[f"rebuild ({t_build:.0f} µs every {interval:.0f} steps)"] = t_build / interval
-    overhead, _ = _python_overhead(sim, st)
     every = max(1, int(round(sim.cfg["output.sample_interval"] / sim.dt)))
-    per_call = overhead
-    if c["shape"] != "squares":
-        per_call += timed(_step_of_call, st.cg_start, st.gear.copy(), st.mass, inv_dt, st.cg_state.copy(), reps=reps)
-    serial[f"per call of advance ({per_call:.0f} µs every {every} steps)"] = per_call / every
+    per_call = _call_overhead(sim)
+    serial[f"per call of the driver ({per_call:.0f} µs every {every} steps)"] = per_call / every
     t0 = clock()
     nm = 20
     for _ in range(nm):
