@@ -60,8 +60,8 @@ def predict_parallel(gear):
 
 @njit(cache=True, inline="always")
 def predict_body(gear, i):
-    """``predict`` for body i alone, the same arithmetic (the disk models' parallel step predicts
-    per compound grain inside its last region)."""
+    """``predict`` for body i alone, the same arithmetic (the parallel steps predict per body, or
+    per compound grain, in their last region, after the corrector)."""
     for d in range(3):
         r0 = gear[0, i, d]
         r1 = gear[1, i, d]
@@ -85,23 +85,6 @@ def correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i):
             delta = half_dt2 * force[i, d] * inv - gear[2, i, d]
             for k in range(6):
                 gear[k, i, d] += coef[k] * delta
-
-
-@njit(cache=True, inline="always")
-def predict_body(gear, i):
-    """``predict`` for body i alone (the parallel step runs it after the corrector, per body)."""
-    for d in range(3):
-        r0 = gear[0, i, d]
-        r1 = gear[1, i, d]
-        r2 = gear[2, i, d]
-        r3 = gear[3, i, d]
-        r4 = gear[4, i, d]
-        r5 = gear[5, i, d]
-        gear[0, i, d] = r0 + r1 + r2 + r3 + r4 + r5
-        gear[1, i, d] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
-        gear[2, i, d] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
-        gear[3, i, d] = r3 + 4.0 * r4 + 10.0 * r5
-        gear[4, i, d] = r4 + 5.0 * r5
 
 
 @njit(cache=True)
