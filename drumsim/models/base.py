@@ -226,6 +226,8 @@ class Stepper:
         self.prm[K.P_DISK_GS] = cfg["disks.gamma_s"]
         self.prm[K.P_DISK_MU] = cfg["disks.mu"]
         self.coef = corrector_coefficients(cfg["time.gear_c0"])
+        # per-coordinate inverse masses for the serial steps' flat corrector (integrate.fill_inverse_masses)
+        self.im3 = np.zeros((2, self.n, 3))
         cap = PAIRS_PER_BODY * n
         # scratch slots: one per possible thread, and at least the model's min_slots
         self.slots = max(numba.config.NUMBA_NUM_THREADS, self.min_slots)

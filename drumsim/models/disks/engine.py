@@ -46,7 +46,7 @@ import math
 
 from numba import njit, prange
 
-from ...integrate import correct, correct_body, predict, predict_body
+from ...integrate import correct_body, correct_flat, correct_predict, fill_inverse_masses, predict_body, predict_flat
 from ..common.constants import (P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA,
                                 P_SKIN, STATUS_OK)
 from ..common.drive import drive_all as drive_walls
@@ -481,14 +481,18 @@ def driven_moved(gear, driven, nl_ref, prm):
 def advance_disks_serial(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, grain, driven, drive_ref,
                          link_ij, link_par, link_start, link_entries, pairs, body_start, body_entries,
                          nl_ref, nl_int, cell_start, cell_next, cell_tmp, pair_out, link_out, force,
-                         cg_start, cg_state, prm, clock, coef):
-    """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small)."""
+                         cg_start, cg_state, prm, clock, coef, im3):
+    """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small).
+    im3 [2, N, 3] scratch (integrate.fill_inverse_masses): each step's corrector and the next
+    step's predictor run as one pass (integrate.correct_predict), the same bits as the two apart."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
-    for _ in range(nsteps):
-        predict(gear)
+    fill_inverse_masses(inv_mass, inv_inertia, im3)
+    if nsteps > 0:
+        predict_flat(gear)
+    for step in range(nsteps):
         clock[0] += omega * dt
         drive_walls(gear, driven, drive_ref, clock[0], omega, dt)
         st = rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
@@ -500,7 +504,10 @@ def advance_disks_serial(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, gr
         pairs_scatter(pairs, nl_int[0], gear, rb, size, inv_mass, grain, cg_state, prm, pair_out, force)
         springs_scatter(link_ij, link_par, gear, inv_dt, link_out, force)
         grain_couples(cg_start, gear, mass, cg_state, force)
-        correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
+        if step == nsteps - 1:
+            correct_flat(gear, force, im3, half_dt2, coef)
+        else:
+            correct_predict(gear, force, im3, half_dt2, coef)
     grain_orientations(cg_start, gear, mass, inv_dt, cg_state)
     return STATUS_OK
 

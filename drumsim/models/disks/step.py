@@ -55,7 +55,7 @@ class DiskStepper(Stepper):
                                        self.link_par, self.link_start, self.link_entries, b.pairs, b.body_start,
                                        b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next,
                                        b.cell_tmp, b.pair_out, self.link_out, self.force_buf, self.cg_start,
-                                       self.cg_state, self.prm, self.clock, self.coef)
+                                       self.cg_state, self.prm, self.clock, self.coef, self.im3)
 
     def _evaluate_kernel(self, force_build: bool) -> int:
         # evaluate_forces_disks always rebuilds its pair list (force_build is implied)

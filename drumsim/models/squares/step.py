@@ -65,8 +65,6 @@ class SquaresStepper(Stepper):
         self.api_box = np.zeros((n, E.BOX_COLS))
         # the parallel step's force lanes (engine.LANES buffers)
         self.lane_force = np.zeros((E.LANES, n, 3))
-        # per-coordinate inverse masses for the serial step's flat corrector (integrate.fill_inverse_masses)
-        self.im3 = np.zeros((2, n, 3))
 
     def _advance_kernel(self, nsteps: int) -> int:
         b = self.nb
