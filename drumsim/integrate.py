@@ -22,40 +22,12 @@ def corrector_coefficients(c0):
     return np.array([c0, 251.0 / 360.0, 1.0, 11.0 / 18.0, 1.0 / 6.0, 1.0 / 60.0])
 
 
-@njit(cache=True)
-def predict(gear):
-    """Taylor-predict the 6-value stacks of all bodies in place."""
-    for i in range(gear.shape[1]):
-        for d in range(3):
-            r0 = gear[0, i, d]
-            r1 = gear[1, i, d]
-            r2 = gear[2, i, d]
-            r3 = gear[3, i, d]
-            r4 = gear[4, i, d]
-            r5 = gear[5, i, d]
-            gear[0, i, d] = r0 + r1 + r2 + r3 + r4 + r5
-            gear[1, i, d] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
-            gear[2, i, d] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
-            gear[3, i, d] = r3 + 4.0 * r4 + 10.0 * r5
-            gear[4, i, d] = r4 + 5.0 * r5
-
-
-@njit(cache=True, parallel=True)
-def predict_parallel(gear):
-    """``predict`` over Numba's threads."""
-    for i in prange(gear.shape[1]):
-        for d in range(3):
-            r0 = gear[0, i, d]
-            r1 = gear[1, i, d]
-            r2 = gear[2, i, d]
-            r3 = gear[3, i, d]
-            r4 = gear[4, i, d]
-            r5 = gear[5, i, d]
-            gear[0, i, d] = r0 + r1 + r2 + r3 + r4 + r5
-            gear[1, i, d] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
-            gear[2, i, d] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
-            gear[3, i, d] = r3 + 4.0 * r4 + 10.0 * r5
-            gear[4, i, d] = r4 + 5.0 * r5
+@njit(cache=True, inline="always")
+def _pascal(r0, r1, r2, r3, r4, r5):
+    """The Taylor prediction of one coordinate's stack r0..r5 (the Pascal triangle): the new r0..r4
+    (r5 is unchanged). The one place the predictor's arithmetic is written."""
+    return (r0 + r1 + r2 + r3 + r4 + r5, r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5,
+            r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5, r3 + 4.0 * r4 + 10.0 * r5, r4 + 5.0 * r5)
 
 
 @njit(cache=True, inline="always")
@@ -63,17 +35,27 @@ def predict_body(gear, i):
     """``predict`` for body i alone, the same arithmetic (the parallel steps predict per body, or
     per compound grain, in their last region, after the corrector)."""
     for d in range(3):
-        r0 = gear[0, i, d]
-        r1 = gear[1, i, d]
-        r2 = gear[2, i, d]
-        r3 = gear[3, i, d]
-        r4 = gear[4, i, d]
-        r5 = gear[5, i, d]
-        gear[0, i, d] = r0 + r1 + r2 + r3 + r4 + r5
-        gear[1, i, d] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
-        gear[2, i, d] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
-        gear[3, i, d] = r3 + 4.0 * r4 + 10.0 * r5
-        gear[4, i, d] = r4 + 5.0 * r5
+        p0, p1, p2, p3, p4 = _pascal(gear[0, i, d], gear[1, i, d], gear[2, i, d], gear[3, i, d], gear[4, i, d],
+                                     gear[5, i, d])
+        gear[0, i, d] = p0
+        gear[1, i, d] = p1
+        gear[2, i, d] = p2
+        gear[3, i, d] = p3
+        gear[4, i, d] = p4
+
+
+@njit(cache=True)
+def predict(gear):
+    """Taylor-predict the 6-value stacks of all bodies in place."""
+    for i in range(gear.shape[1]):
+        predict_body(gear, i)
+
+
+@njit(cache=True, parallel=True)
+def predict_parallel(gear):
+    """``predict`` over Numba's threads."""
+    for i in prange(gear.shape[1]):
+        predict_body(gear, i)
 
 
 @njit(cache=True, inline="always")
@@ -133,11 +115,7 @@ def _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5):
 @njit(cache=True, inline="always")
 def _predict_store(g, j, r0, r1, r2, r3, r4, r5):
     """The Taylor prediction of one coordinate's stack (as ``predict``, bit for bit) into g [6, 3N]."""
-    g[0, j] = r0 + r1 + r2 + r3 + r4 + r5
-    g[1, j] = r1 + 2.0 * r2 + 3.0 * r3 + 4.0 * r4 + 5.0 * r5
-    g[2, j] = r2 + 3.0 * r3 + 6.0 * r4 + 10.0 * r5
-    g[3, j] = r3 + 4.0 * r4 + 10.0 * r5
-    g[4, j] = r4 + 5.0 * r5
+    g[0, j], g[1, j], g[2, j], g[3, j], g[4, j] = _pascal(r0, r1, r2, r3, r4, r5)
     g[5, j] = r5
 
 
