@@ -7,8 +7,8 @@ Each point's dt_safety and every other key are read from its own config.toml (a 
 that did not vary dt_safety counts at its default); ``--where KEY=VALUE`` keeps the points whose
 config has that value (e.g. ``drum.wall_per_link=2``). Per dt_safety, mean ± standard error over
 the points (seeds): the resolved δt; how many finished (exit 0: no blow-up) of how many ran (a point
-with failed-state.h5 counts as failed); θ_c (Eq. 23 fit over both branches); σ_excess over 0.5 s
-blocks at each Ω of ``--omegas`` (the mean of the branches' stages at that Ω); the largest overlap
+with failed-state.h5 counts as failed, one stopped by a signal or still running as neither); θ_c
+(Eq. 23 fit over both branches); σ_excess over 0.5 s blocks at each Ω of ``--omegas`` (the mean of the branches' stages at that Ω); the largest overlap
 depth over the run (``overlap_max``, of the grain size) and the grains' link compression at the
 run's last state (mean and maximum, ``Simulation.link_strain``).
 
@@ -112,9 +112,11 @@ def main(argv=None) -> int:
     for f, recs in sorted(rows.items()):
         done = [r for r in recs if r["done"]]
         failed = sum(r["failed"] for r in recs)
+        stopped = len(recs) - len(done) - failed      # interrupted (exit 75) or still running: no verdict
         dts = sorted({r["dt"] for r in done})
         cells = [f"{f:g}", ", ".join(f"{d:.3g}" for d in dts) or "–",
-                 f"{len(done)} of {len(recs)}" + (f" ({failed} failed)" if failed else ""),
+                 f"{len(done)} of {len(recs)}" + (f" ({failed} failed)" if failed else "")
+                 + (f" ({stopped} stopped before the end, no failure)" if stopped else ""),
                  fmt(mean_sem([r["theta_c"] for r in done]))]
         cells += [fmt(mean_sem([r[f"sigma_{w:g}"] for r in done])) for w in a.omegas]
         cells += [fmt(mean_sem([r["overlap_max"] for r in done]), 100),
