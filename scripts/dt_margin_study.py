@@ -8,8 +8,8 @@ that did not vary dt_safety counts at its default); ``--where KEY=VALUE`` keeps 
 config has that value (e.g. ``drum.wall_per_link=2``). Per dt_safety, mean ± standard error over
 the points (seeds): the resolved δt; how many finished (exit 0: no blow-up) of how many ran (a point
 with failed-state.h5 counts as failed, one stopped by a signal or still running as neither); θ_c
-(Eq. 23 fit over both branches); σ_excess over 0.5 s blocks at each Ω of ``--omegas`` (the mean of the branches' stages at that Ω); the largest overlap
-depth over the run (``overlap_max``, of the grain size) and the grains' link compression at the
+(Eq. 23 fit over both branches); σ_excess over 0.5 s blocks at each Ω of ``--omegas`` (the mean
+of the branches' stages at that Ω); the largest overlap depth over the run (``overlap_max``, of the grain size) and the grains' link compression at the
 run's last state (mean and maximum, ``Simulation.link_strain``).
 
     python scripts/dt_margin_study.py --sweep results/sweeps/dt-margin-long \
