@@ -3,14 +3,15 @@
 time.dt_safety from the finished points of one or more sweeps (dt-margin, dt-margin-long,
 dt-margin-n500, dt-margin-n2000, and the 0.6 baselines transition-wall and transition-n500).
 
-Each point's dt_safety and every other key are read from its own config.toml (a baseline sweep
-that did not vary dt_safety counts at its default); ``--where KEY=VALUE`` keeps the points whose
-config has that value (e.g. ``drum.wall_per_link=2``). Per dt_safety, mean ± standard error over
-the points (seeds): the resolved δt; how many finished (exit 0: no blow-up) of how many ran (a point
-with failed-state.h5 counts as failed, one stopped by a signal or still running as neither); θ_c
-(Eq. 23 fit over both branches); σ_excess over 0.5 s blocks at each Ω of ``--omegas`` (the mean
-of the branches' stages at that Ω); the largest overlap depth over the run (``overlap_max``, of the grain size) and the grains' link compression at the
-run's last state (mean and maximum, ``Simulation.link_strain``).
+Each point's dt_safety and every other key are read from its own config.toml (a baseline sweep that
+did not vary dt_safety counts at its default); ``--where KEY=VALUE`` keeps the points whose config
+has that value (e.g. ``drum.wall_per_link=2``). Per dt_safety, mean ± standard error over the points
+(seeds): the resolved δt; how many finished (exit 0: no blow-up) of how many ran (a point with
+failed-state.h5 counts as failed, one stopped by a signal or still running as neither); θ_c (Eq. 23
+fit over both branches); σ_excess over 0.5 s blocks at each Ω of ``--omegas`` (the mean of the
+branches' stages at that Ω); the largest overlap depth over the run (``overlap_max``, of the grain
+size) and the grains' link compression at the run's last state (mean and maximum,
+``Simulation.link_strain``).
 
     python scripts/dt_margin_study.py --sweep results/sweeps/dt-margin-long \
         --sweep results/sweeps/transition-wall --where drum.wall_per_link=2 --omegas 0.3 0.7 1.3
