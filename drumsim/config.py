@@ -52,9 +52,9 @@ class Key:
 # The fidelity study's default (docs/FIDELITY.md): grains that keep their shape under their own weight.
 DEFAULT_DENSITY = 4.0      # g/cm²
 # time.dt = "auto" takes this fraction of the largest stable δt of the grain at rest (docs/STABILITY.md
-# §6: at the default 4 g/cm² every run was stable up to 0.9 of it, the paper's protocol in the 4 cm
-# and 8 cm drums and a 2,000-grain bed, with θ_c, σ_flow, the overlaps and the link strain unchanged;
-# 0.8 keeps a step of margin below what was tested. It was 0.6 until 2026-12-20, set when a run at
+# §6: at the default 4 g/cm² the paper's drums (4 and 8 cm) were stable up to 0.9 of it, with θ_c,
+# σ_flow, the overlaps and the link strain unchanged, while a 2,000-grain bed in 11.3 cm failed at
+# 0.9: 0.8 keeps a step of margin below that. It was 0.6 until 2026-12-20, set when a run at
 # 12 g/cm² failed at 0.82 of it after 82 s)
 DT_SAFETY = 0.8
 # bounds of what one run can hold: Ω stages of a schedule (grains: models.MAX_GRAINS)

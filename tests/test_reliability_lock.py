@@ -555,8 +555,11 @@ def test_the_config_hash_of_existing_runs_is_unchanged():
     from drumsim.stability import resolve
 
     written = {"tiny.toml": "9b1fe5eda2746433", "paper.toml": "b86a878bde38f3ff"}
+    # a run's config.toml holds every key's value, so a default changed since (time.dt_safety
+    # 0.6 → 0.8, issue 22) does not change an existing run's hash: its file still says 0.6
+    then = {"time.dt_safety": 0.6}
     for name, h in written.items():
-        assert config_hash(resolve(load_config(TINY.parent / name)).run_toml()) == h, name
+        assert config_hash(resolve(load_config(TINY.parent / name, then)).run_toml()) == h, name
     neutral = {k for k, key in KEYS.items() if key.has_neutral}
     assert neutral == set(FRICTIONAL_KEYS) | {"contact.law"}
     cfg = load_config(TINY)
