@@ -102,6 +102,15 @@ def timed_from(kernel, *args, state, reps):
     return max((t1 - t0) - (t2 - t1), 0.0) / reps * 1e6
 
 
+
+def _near_list(st, npairs):
+    """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
+    for the force kernels that take it (engine.update_near)."""
+    near, count = st.near.copy(), st.near_count.copy()
+    E.update_near(st.gear, st.rb, st.nb.pairs, npairs, st.box, st.prm, near, count, st.near_ref.copy(),
+                  st.near_int.copy(), True, st.nb.hist.copy(), False)
+    return near, count
+
 def timed(kernel, *args, reps):
     """µs per call of kernel(*args) over ``reps`` calls after a compiling one."""
     _repeat(1, kernel, args)
@@ -180,9 +189,10 @@ def profile(name, reps):
         parallel["predict"] = timed_from(predict_parallel, g, state=g, reps=reps)
         parallel["frames"] = timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass,
                                    st.prm, f, st.trig.copy(), reps=reps)
+        near = _near_list(st, npairs)
         lanes["force lanes (pairs, links)"] = timed(
-            E.forces_lanes_parallel, b.pairs, npairs, st.gear, st.wv, st.box, st.size, st.prm[K.P_Y], b.cand,
-            b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, st.prm, b.hist, reps=reps)
+            E.forces_lanes_parallel, b.pairs, *near, npairs, st.gear, st.wv, st.box, st.size, st.prm, b.cand,
+            b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist, reps=reps)
         parallel["sum lanes, correct"] = timed_from(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
                                                     st.inv_inertia, half_dt2, st.coef, state=g, reps=reps)
     else:

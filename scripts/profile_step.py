@@ -115,6 +115,15 @@ def _box_pass(pairs, npairs, box):
     return m
 
 
+
+def _near_list(st, npairs):
+    """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
+    for the force kernels that take it (engine.update_near)."""
+    near, count = st.near.copy(), st.near_count.copy()
+    E.update_near(st.gear, st.rb, st.nb.pairs, npairs, st.box, st.prm, near, count, st.near_ref.copy(),
+                  st.near_int.copy(), True, st.nb.hist.copy(), False)
+    return near, count
+
 def timed(kernel, *args, reps):
     """µs per call of kernel(*args), timed over ``reps`` calls after a compiling one."""
     _repeat(1, kernel, args)
@@ -154,8 +163,9 @@ def main():
             ("frames", timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass, st.prm, f,
                              st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
-             timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand, b.pX, b.pR,
-                   st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, st.prm, b.hist, reps=reps)),
+             timed(E.forces_lanes_parallel, b.pairs, *_near_list(st, npairs), npairs, *state, st.size, st.prm,
+                   b.cand, b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist,
+                   reps=reps)),
             ("sum lanes, correct" + (", predict" if correct_predict else ""),
              timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass, st.inv_inertia, half_dt2, st.coef,
                    *((True,) if correct_predict else ()), reps=reps)),

@@ -51,6 +51,12 @@ def _random_state(rng, n=300, npairs=2000):
     return pairs, gear, wv, box, size
 
 
+def _near(st):
+    """Fresh near-list arrays (near, near_count, near_ref, near_int) for the stepper st's drivers."""
+    return (np.zeros_like(st.near), np.zeros_like(st.near_count), np.zeros_like(st.near_ref),
+            np.zeros_like(st.near_int))
+
+
 def _blocks(kernel, pairs, npairs, gear, wv, box, size):
     out = []
     for lo in range(0, npairs, SOA_CHUNK):
@@ -255,7 +261,7 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
                 b.body_start.copy(), b.body_entries.copy(), nl_ref, nl_int, st.cell_start.copy(), b.cell_next.copy(),
                 b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
                 b.pR, st.lX, st.lR, np.zeros_like(st.lane_force), force, st.prm, clock, st.coef, b.hist,
-                st.pairs_old, st.hist_old)
+                st.pairs_old, st.hist_old, *_near(st))
         else:
             status = advance_parallel_old(
                 1, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.driven,
@@ -341,10 +347,11 @@ def _one_path_steps(st, parallel, nsteps, threads):
             b.cell_next.copy(), b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box),
             np.zeros_like(st.trig), b.cand.copy(), b.pX.copy(), b.pR.copy(), st.lX.copy(), st.lR.copy())
     if parallel:
-        status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef, b.hist, st.pairs_old, st.hist_old)
+        status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef, b.hist, st.pairs_old, st.hist_old,
+                                    *_near(st))
     else:
         status = E.advance_serial(*args, b.pair_out.copy(), st.link_out.copy(), force, prm, clock, st.coef, b.hist,
-                                  st.pairs_old, st.hist_old, st.im3)
+                                  st.pairs_old, st.hist_old, st.im3, *_near(st))
     assert status == K.STATUS_OK
     return gear, force, lane_force
 
@@ -415,11 +422,14 @@ def test_flat_corrector_and_predictor_equal_the_per_body_ones(seed):
     assert np.array_equal(body, ref)
 
 
-def _serial_steps(st, nsteps, old, law_prm=None):
+def _serial_steps(st, nsteps, old, near_margin=None, chunk=None):
     """``nsteps`` of engine.advance_serial (or of its frozen pre-#22 copy) from a copy of the stepper's
-    state with the ring turning; returns (gear, force, clock, hist, rebuilds)."""
+    state with the ring turning, in calls of ``chunk`` steps (default: one call); near_margin
+    replaces prm[P_NEAR] (cm). Returns (gear, force, clock, hist, rebuilds, near lists made)."""
     b = st.nb
     prm = st.prm.copy()
+    if near_margin is not None:
+        prm[K.P_NEAR] = near_margin
     prm[K.P_OMEGA] = 1.0
     prm[K.P_DRAG] = 0.0
     prm[K.P_SKIN] *= 0.25            # rebuilds inside the window
@@ -430,17 +440,25 @@ def _serial_steps(st, nsteps, old, law_prm=None):
              st.cell_start.copy(), b.cell_next.copy(), b.cell_tmp.copy(), np.zeros_like(st.wv),
              np.zeros_like(st.box), np.zeros_like(st.trig), b.cand.copy(), b.pX.copy(), b.pR.copy(), st.lX.copy(),
              st.lR.copy())
+    status = K.STATUS_OK
     if old:
         status = advance_serial_old(nsteps, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
                                     st.grain, st.driven, st.drive_ref, *common, *lists, force, prm, clock, st.coef,
                                     hist, st.pairs_old.copy(), st.hist_old.copy())
-    else:
-        status = E.advance_serial(nsteps, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
-                                  st.grain, st.species, st.driven, st.drive_ref, *common, st.link_start,
-                                  st.link_entries, *lists, b.pair_out.copy(), st.link_out.copy(), force, prm, clock,
-                                  st.coef, hist, st.pairs_old.copy(), st.hist_old.copy(), st.im3.copy())
+    near = _near(st)
+    if not old:
+        done = 0
+        while done < nsteps or done == 0:
+            n = min(chunk or nsteps, nsteps - done)
+            status = E.advance_serial(n, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
+                                      st.grain, st.species, st.driven, st.drive_ref, *common, st.link_start,
+                                      st.link_entries, *lists, b.pair_out.copy(), st.link_out.copy(), force, prm,
+                                      clock, st.coef, hist, st.pairs_old.copy(), st.hist_old.copy(), st.im3.copy(),
+                                      *near)
+            assert status == K.STATUS_OK
+            done += max(n, 1)
     assert status == K.STATUS_OK
-    return gear, force, clock, hist, int(nl_int[2] - b.nl_int[2])
+    return gear, force, clock, hist, int(nl_int[2] - b.nl_int[2]), int(near[3][0])
 
 
 @pytest.mark.parametrize("law", ["paper", "frictional"])
@@ -456,8 +474,8 @@ def test_serial_step_equals_the_step_before_issue_22(law):
     sim = Simulation.from_config(TINY, overrides=over, threads=1)
     sim.run(until=0.25)
     st = sim.stepper
-    g1, f1, c1, h1, r1 = _serial_steps(st, 200, old=False)
-    g2, f2, c2, h2, r2 = _serial_steps(st, 200, old=True)
+    g1, f1, c1, h1, r1, _ = _serial_steps(st, 200, old=False)
+    g2, f2, c2, h2, r2, _ = _serial_steps(st, 200, old=True)
     assert r1 == r2 >= 1
     assert np.array_equal(g1, g2)
     assert np.array_equal(f1, f2)
@@ -466,6 +484,164 @@ def test_serial_step_equals_the_step_before_issue_22(law):
     assert not np.array_equal(g1, st.gear)
     if law == "frictional":
         assert np.count_nonzero(h1) > 0
+
+
+@pytest.mark.parametrize("law", ["paper", "frictional"])
+@pytest.mark.parametrize("margin", [1e-7, None, 0.05])
+def test_serial_step_through_the_near_list_equals_the_whole_list(law, margin):
+    """The near list (engine.update_near) at margins from 1e-7 cm (made anew by motion nearly every
+    step) to 0.05 cm (half a grain: nearly the whole list), the steps in calls of 37 (a new list
+    at every call): 200 steps bit for bit those of the frozen pre-#22 step, which tests every
+    listed pair, under both laws (the frictional history of the pairs that leave the near list is
+    zeroed as the old step zeroed it)."""
+    over = {"schedule.settle_time": 0.2}
+    if law == "frictional":
+        over.update({"contact.law": "frictional", "contact.friction": 0.5, "contact.damping": 500.0,
+                     "contact.tangential_stiffness": 5e5, "contact.tangential_damping": 5.0})
+    sim = Simulation.from_config(TINY, overrides=over, threads=1)
+    sim.run(until=0.25)
+    st = sim.stepper
+    g1, f1, c1, h1, r1, made = _serial_steps(st, 200, old=False, near_margin=margin, chunk=37)
+    g2, f2, c2, h2, r2, _ = _serial_steps(st, 200, old=True)
+    assert r1 == r2 >= 1
+    # the lists made: one per call at least (6 calls), and by motion at the small margin
+    assert made >= 6
+    if margin == 1e-7:
+        assert made > 150
+    assert np.array_equal(g1, g2) and np.array_equal(f1, f2) and np.array_equal(h1, h2) and c1[0] == c2[0]
+
+
+def _bodies(rng, n):
+    """n random triangles (sizes 0.1–0.2 cm, CCW) about centroids at random positions in a 1.2 cm
+    square and random angles: gear [6, n, 3], verts [n, 3, 2] (body frame), rb [n]."""
+    ang = np.sort(rng.uniform(0, 2 * np.pi, (n, 3)), axis=1)
+    r = rng.uniform(0.05, 0.1, (n, 1))
+    v = r[:, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=2)
+    v -= v.mean(axis=1, keepdims=True)
+    gear = np.zeros((6, n, 3))
+    gear[0, :, :2] = rng.uniform(0.0, 1.2, (n, 2))
+    gear[0, :, 2] = rng.uniform(-50.0, 50.0, n)
+    return gear, np.ascontiguousarray(v), np.sqrt((v ** 2).sum(axis=2)).max(axis=1)
+
+
+def _octagons(gear, verts, h):
+    """wv, box of engine.frames for these bodies (prm[P_DOP] = h, no gravity)."""
+    n = gear.shape[1]
+    wv, box, trig, force = np.zeros((n, 3, 2)), np.zeros((n, E.BOX_COLS)), np.zeros((2, n)), np.zeros((n, 3))
+    prm = K.empty_prm()
+    prm[K.P_DT] = 1e-5
+    prm[K.P_DOP] = h
+    E.frames(gear, verts, wv, box, np.ones(n), prm, force, trig)
+    return wv, box
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_near_list_holds_every_pair_that_can_meet_until_it_is_made_anew(seed):
+    """The near list's promise, on random triangles and every pair: made at one state with margin
+    m, it holds every pair whose octagons meet at any state where near_moved stays below
+    NEAR_SLACK·m, whether the bodies moved by translation, by rotation (up to the bound's rb·|Δφ|
+    share) or both; and near_moved is that bound. A list made with gap m instead of 2m, or a
+    bound without the rotation's share, misses pairs here."""
+    rng = np.random.default_rng(seed)
+    n, m = 400, 0.01
+    gear, verts, rb = _bodies(rng, n)
+    h = E.dop_half_margin(verts)
+    wv, box = _octagons(gear, verts, h)
+    i, j = np.triu_indices(n, 1)
+    pairs = np.ascontiguousarray(np.stack([i, j], axis=1).astype(np.int64))
+    near = np.zeros(len(pairs), dtype=np.int64)
+    count = np.zeros(len(pairs) // SOA_CHUNK + 1, dtype=np.int64)
+    E.build_near(pairs, len(pairs), box, 2.0 * m, near, count, np.zeros((1, 2)), False)
+    kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c]] for c in range(len(count))])
+    assert np.all(np.diff(kept) > 0)                      # in list order
+    # exactly the pairs whose octagons are at most 2m apart along an axis or a diagonal
+    a, b = pairs[:, 0], pairs[:, 1]
+    gap = np.max([box[a, lo] - box[b, lo + 1] for lo in (2, 4, 6, 8)]
+                 + [box[b, lo] - box[a, lo + 1] for lo in (2, 4, 6, 8)], axis=0)
+    assert np.array_equal(kept, np.flatnonzero(gap <= 2.0 * m))
+    assert np.any((gap > m) & (gap <= 2.0 * m))
+    missed = 0
+    for share in (0.0, 0.5, 1.0):                         # the bound's part that is rotation
+        for _ in range(5):
+            moved = gear.copy()
+            step = rng.normal(size=(n, 3))
+            step[:, :2] *= (1.0 - share)
+            step[:, 2] *= share
+            bound = np.abs(step[:, 0]) + np.abs(step[:, 1]) + E.NEAR_ROT * rb * np.abs(step[:, 2])
+            step *= (0.989 * m / bound)[:, None]       # every body just inside the bound
+            moved[0] += step
+            got = E.near_moved(moved, np.ascontiguousarray(gear[0]), rb)
+            assert 0.98 * m < got < E.NEAR_SLACK * m
+            wv2, box2 = _octagons(moved, verts, h)
+            meet = ~(np.array([E.boxes_apart(box2, a, b) or E.diagonals_apart(box2, a, b) for a, b in pairs]))
+            assert meet.sum() > 50
+            missed += np.setdiff1d(np.flatnonzero(meet), kept).size
+            # the pairs whose octagons meet now and were more than m apart then: the margin is used
+    assert missed == 0
+    # the list is much shorter than the whole list, and longer than what meets at the start
+    meet0 = ~(np.array([E.boxes_apart(box, a, b) or E.diagonals_apart(box, a, b) for a, b in pairs]))
+    assert meet0.sum() < kept.size < 0.2 * len(pairs)
+    assert set(np.flatnonzero(meet0)) <= set(kept)
+
+
+def test_near_list_zeroes_the_history_of_the_pairs_it_leaves_out():
+    """update_near (a new list: the pairs within 2·prm[P_NEAR]) with zero_hist: the frictional
+    history of every listed pair left out is 0 (as the whole-list step set it, those pairs not
+    touching), the others' untouched."""
+    rng = np.random.default_rng(7)
+    gear, verts, rb = _bodies(rng, 300)
+    wv, box = _octagons(gear, verts, E.dop_half_margin(verts))
+    i, j = np.triu_indices(300, 1)
+    pairs = np.ascontiguousarray(np.stack([i, j], axis=1).astype(np.int64))
+    hist = rng.normal(size=(len(pairs), 2))
+    before = hist.copy()
+    near = np.zeros(len(pairs), dtype=np.int64)
+    count = np.zeros(len(pairs) // SOA_CHUNK + 1, dtype=np.int64)
+    prm = K.empty_prm()
+    prm[K.P_NEAR] = 0.01
+    ref, nint = np.zeros((300, 3)), np.zeros(2, dtype=np.int64)
+    E.update_near(gear, rb, pairs, len(pairs), box, prm, near, count, ref, nint, True, hist, True)
+    kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c]] for c in range(len(count))])
+    out = np.setdiff1d(np.arange(len(pairs)), kept)
+    assert len(out) > 1000 and len(kept) > 100
+    # update_near's gap is 2·prm[P_NEAR]; it records where it made the list and how long it is
+    a, b = pairs[:, 0], pairs[:, 1]
+    gap = np.max([box[a, lo] - box[b, lo + 1] for lo in (2, 4, 6, 8)]
+                 + [box[b, lo] - box[a, lo + 1] for lo in (2, 4, 6, 8)], axis=0)
+    assert np.array_equal(kept, np.flatnonzero(gap <= 0.02)) and np.any((gap > 0.01) & (gap <= 0.02))
+    assert np.array_equal(ref, gear[0]) and nint[0] == 1 and nint[1] == len(kept)
+    assert np.all(hist[out] == 0.0)
+    assert np.array_equal(hist[kept], before[kept])
+
+
+def test_frictional_pairs_through_the_near_list_equal_the_whole_list():
+    """pairs_scatter_near under the frictional law, every listed pair given a history (so that a
+    pair left out of the near list or passed over by the octagon test must have it zeroed),
+    against the whole-list kernel of before the near list (reference_kernels): forces and the
+    whole history bit for bit, on a settled turning bed."""
+    from reference_kernels import pairs_scatter_frictional_old
+
+    over = {"schedule.settle_time": 0.2, "contact.law": "frictional", "contact.friction": 0.5,
+            "contact.damping": 500.0, "contact.tangential_stiffness": 5e5, "contact.tangential_damping": 5.0}
+    sim = Simulation.from_config(TINY, overrides=over, threads=1)
+    sim.run(until=0.25)
+    st = sim.stepper
+    b = st.nb
+    npairs = int(b.nl_int[0])
+    wv, box, trig, f0 = np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), np.zeros_like(st.force_buf)
+    E.frames(st.gear, st.verts, wv, box, st.mass, st.prm, f0, trig)
+    hist = np.random.default_rng(3).normal(size=b.hist.shape) * 1e-4
+    h_new, h_old = hist.copy(), hist.copy()
+    f_new, f_old = f0.copy(), f0.copy()
+    near, count, ref, nint = _near(st)
+    E.update_near(st.gear, st.rb, b.pairs, npairs, box, st.prm, near, count, ref, nint, True, h_new, True)
+    assert 0 < nint[1] < npairs
+    E.pairs_scatter_near(b.pairs, near, count, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
+                         b.pR.copy(), f_new, h_new)
+    pairs_scatter_frictional_old(b.pairs, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
+                                 b.pR.copy(), f_old, h_old)
+    assert np.count_nonzero(h_old[:npairs]) > 0 and np.count_nonzero(h_old[:npairs] == 0) > 0
+    assert np.array_equal(f_new, f_old) and np.array_equal(h_new, h_old)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -495,7 +671,7 @@ def test_parallel_step_equals_the_parallel_step_before_issue_22(threads):
             status = E.advance_parallel(60, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
                                         st.grain, st.species, st.driven, st.drive_ref, st.link_ij, st.link_blk,
                                         st.link_start, st.link_entries, *lists, prm, clock, st.coef, b.hist,
-                                        st.pairs_old, st.hist_old)
+                                        st.pairs_old, st.hist_old, *_near(st))
         else:
             status = advance_parallel_before_22(60, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb,
                                                 st.size, st.grain, st.driven, st.drive_ref, st.link_ij, st.link_blk,
@@ -512,7 +688,7 @@ def test_serial_step_of_no_steps_changes_nothing(settled_sim):
     """advance_serial(0, …) leaves the state as it was (no predictor without a step)."""
     st = settled_sim.stepper
     gear_before = st.gear.copy()
-    g, f, c, h, r = _serial_steps(st, 0, old=False)
+    g, f, c, h, r, _ = _serial_steps(st, 0, old=False)
     assert np.array_equal(g, gear_before) and r == 0
 
 

@@ -26,7 +26,8 @@ P_MU = 16         # triangle contacts: Coulomb μ
 P_KT = 17         # triangle contacts: tangential stiffness k_t (g/s²)
 P_GT = 18         # triangle contacts: tangential damping γ_t (g/s)
 P_DOP = 19        # squares: half the octagon pair test's margin, widening each body's diagonal extents (cm)
-NPRM = 20
+P_NEAR = 20       # squares: the near list's margin m (cm): it holds the pairs whose octagons are within 2m
+NPRM = 21
 
 # triangle contact laws (prm[P_LAW]; models/squares/contact.py, friction.py)
 CONTACT_PAPER = 0

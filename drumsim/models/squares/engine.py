@@ -47,7 +47,7 @@ from ...integrate import (correct_body, correct_flat, correct_predict, fill_inve
                           predict_parallel)
 from ...geometry import COLLINEAR_TOL
 from ...simd_math import sincos
-from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DOP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU,
+from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DOP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU, P_NEAR,
                                 P_OMEGA, P_Y, STATUS_OK)
 from ..common.drive import drive_all
 from ..common.gather import gather_parallel
@@ -78,6 +78,20 @@ BOX_COLS = 10
 # can still count two triangles as touching along a shared edge line (geometry.tri_overlap_xy), so
 # every pair stopped is one the kernel gives exactly zero (tests/test_speed_paths.py)
 DOP_MARGIN = 1e-7
+# The near list (near, near_count; docs/PERFORMANCE.md, 2026-12-24): the listed pairs whose
+# octagons are at most 2·m apart, m = prm[P_NEAR] = NEAR_MARGIN × grains.size_min. It is made from
+# the pair list when that is rebuilt, at the start of every advance call, and when a body's
+# octagon may have moved by m since (near_moved); until then no pair outside it can pass the
+# octagon test, so the step tests and gathers from it alone (a third of the listed pairs) and
+# gets the blocks of the whole list, bit for bit. Larger m: a longer list, made less often.
+NEAR_MARGIN = 0.05
+# a body's octagon moves by at most |Δx| + |Δy| + NEAR_ROT·rb·|Δφ| along x, y, x + y and x − y: a
+# vertex at distance ≤ rb from the centroid turns through a chord ≤ rb·|Δφ|, which changes x + y
+# or x − y by at most √2 times its length
+NEAR_ROT = 1.5
+# the list is made anew once that bound reaches this fraction of m: the rest covers the round-off
+# of the octagons' extents (~1e-16 of the coordinates) with room to spare
+NEAR_SLACK = 0.99
 
 
 def dop_half_margin(verts):
@@ -263,15 +277,98 @@ def gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X):
 
 
 @njit(cache=True, inline="always")
-def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force, branchy):
-    """Contact forces of the listed pairs lo..hi−1 added into force [N, 3], in pair order: gather
-    the box-overlapping ones into one scratch slot (cand [C], X [17·W], R [7·W]), compute them on
-    SIMD lanes, add. ``branchy``: gather with gather_pair_block_branchy (the same block)."""
+def octagons_apart_by(box, a, b, gap):
+    """True when the octagons of bodies a and b (box [N, BOX_COLS] from frames) are more than gap
+    (cm) apart along x, y, x + y or x − y."""
+    return ((box[a, 2] - box[b, 3] > gap) | (box[b, 2] - box[a, 3] > gap) | (box[a, 4] - box[b, 5] > gap)
+            | (box[b, 4] - box[a, 5] > gap) | (box[a, 6] - box[b, 7] > gap) | (box[b, 6] - box[a, 7] > gap)
+            | (box[a, 8] - box[b, 9] > gap) | (box[b, 8] - box[a, 9] > gap))
+
+
+@njit(cache=True, error_model="numpy")
+def near_moved(gear, near_ref, rb):
+    """The largest distance (cm), over bodies, that a body's octagon can have moved along x, y,
+    x + y or x − y since near_ref [N, 3] (x, y, φ at the near list's making): |Δx| + |Δy| +
+    NEAR_ROT·rb·|Δφ|. No early exit, so that the loop vectorises."""
+    dmax = 0.0
+    for i in range(gear.shape[1]):
+        d = (abs(gear[0, i, 0] - near_ref[i, 0]) + abs(gear[0, i, 1] - near_ref[i, 1])
+             + NEAR_ROT * rb[i] * abs(gear[0, i, 2] - near_ref[i, 2]))
+        dmax = d if d > dmax else dmax
+    return dmax
+
+
+@njit(cache=True)
+def build_near(pairs, npairs, box, gap, near, near_count, hist, zero_hist):
+    """The near list of the listed pairs 0..npairs−1: for chunk c of SOA_CHUNK listed pairs, the
+    indices of those whose octagons are at most ``gap`` (cm) apart, in list order, at
+    near[c·SOA_CHUNK : c·SOA_CHUNK + near_count[c]] (near [K], near_count [K // SOA_CHUNK + 1]).
+    With ``zero_hist`` the frictional history hist [K, 2] of the pairs left out is set to 0, as the
+    step sets it for every listed pair that does not touch."""
+    for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
+        lo = c * SOA_CHUNK
+        hi = min(lo + SOA_CHUNK, npairs)
+        j = lo
+        for k in range(lo, hi):
+            far = octagons_apart_by(box, pairs[k, 0], pairs[k, 1], gap)
+            near[j] = k
+            j += 0 if far else 1
+        near_count[c] = j - lo
+        if zero_hist:
+            p = lo
+            for k in range(lo, hi):
+                if p < j and near[p] == k:
+                    p += 1
+                else:
+                    hist[k, 0] = 0.0
+                    hist[k, 1] = 0.0
+
+
+@njit(cache=True)
+def update_near(gear, rb, pairs, npairs, box, prm, near, near_count, near_ref, near_int, stale, hist, zero_hist):
+    """Make the near list anew (build_near, gap 2·prm[P_NEAR]) when ``stale`` (the pair list was
+    just rebuilt, or the advance call is new) or when near_moved reaches NEAR_SLACK·prm[P_NEAR];
+    near_ref [N, 3] takes the positions it was made at. near_int [2]: lists made, and the pairs in
+    the latest (statistics)."""
+    m = prm[P_NEAR]
+    if not stale and near_moved(gear, near_ref, rb) < NEAR_SLACK * m:
+        return
+    build_near(pairs, npairs, box, 2.0 * m, near, near_count, hist, zero_hist)
+    for i in range(gear.shape[1]):
+        near_ref[i, 0] = gear[0, i, 0]
+        near_ref[i, 1] = gear[0, i, 1]
+        near_ref[i, 2] = gear[0, i, 2]
+    near_int[0] += 1
+    total = 0
+    for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
+        total += near_count[c]
+    near_int[1] = total
+
+
+@njit(cache=True)
+def gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X):
+    """``gather_pair_block`` over the near entries near[lo:lo+n] (one chunk of the near list): the
+    pairs among them whose octagons meet (boxes_apart, diagonals_apart) into cand[0:m] and columns
+    0..m−1 of X, in list order. Returns m. Most near pairs pass, so the test is a branch the
+    predictor gets right."""
+    m = 0
+    for i in range(lo, lo + n):
+        k = near[i]
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        if boxes_apart(box, a, b) or diagonals_apart(box, a, b):
+            continue
+        cand[m] = k
+        _gather_column(X, m, a, b, gear, wv, size)
+        m += 1
+    return m
+
+
+@njit(cache=True, inline="always")
+def _block_forces(pairs, m, Y, cand, X, R, force):
+    """The contact forces of a gathered block of m pairs (columns of X, their indices in cand),
+    computed on SIMD lanes into R and added into force [N, 3] in block order."""
     C = SOA_STRIDE
-    if branchy:
-        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X)
-    else:
-        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
     contact_forces_soa(m, X, Y, R)
     for i in range(m):
         k = cand[i]
@@ -288,37 +385,10 @@ def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force, branch
 
 
 @njit(cache=True, inline="always")
-def _gather_motion(X, m, pairs, cand, gear, inv_dt, hist):
-    """Rows 17–22 of the frictional block (friction.frictional_forces_soa) for its columns 0..m−1:
-    v_b − v_a (cm/s), the spins ω_a, ω_b (rad/s) and the pair's stored history ξ (cm)."""
+def _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist):
+    """``_block_forces`` under the frictional law, for a block whose motion rows are gathered
+    (_gather_motion): the forces added and the new history written into hist [K, 2]."""
     C = SOA_STRIDE
-    for i in range(m):
-        k = cand[i]
-        a = pairs[k, 0]
-        b = pairs[k, 1]
-        X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
-        X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
-        X[19 * C + i] = gear[1, a, 2] * inv_dt
-        X[20 * C + i] = gear[1, b, 2] * inv_dt
-        X[21 * C + i] = hist[k, 0]
-        X[22 * C + i] = hist[k, 1]
-
-
-@njit(cache=True, inline="always")
-def _pair_chunk_frictional(pairs, lo, hi, gear, wv, box, size, prm, inv_dt, cand, X, R, force, branchy, hist):
-    """``_pair_chunk`` under the frictional law (contact.law = "frictional"): the same gather, the
-    bodies' velocities and the pairs' history added to the block, friction.frictional_forces_soa,
-    and the new history written back (0 for the listed pairs whose boxes do not meet). A chunk owns
-    its pairs' rows of hist [K, 2], so the parallel lanes never share one."""
-    C = SOA_STRIDE
-    if branchy:
-        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X)
-    else:
-        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
-    _gather_motion(X, m, pairs, cand, gear, inv_dt, hist)
-    for k in range(lo, hi):
-        hist[k, 0] = 0.0
-        hist[k, 1] = 0.0
     frictional_forces_soa(m, X, prm[P_Y], prm[P_CDAMP], prm[P_MU], prm[P_KT], prm[P_GT], prm[P_DT], R)
     for i in range(m):
         k = cand[i]
@@ -336,14 +406,65 @@ def _pair_chunk_frictional(pairs, lo, hi, gear, wv, box, size, prm, inv_dt, cand
         hist[k, 1] = R[8 * C + i]
 
 
+@njit(cache=True, inline="always")
+def _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand, X, R, force, hist, paper):
+    """Chunk c of the listed pairs through the near list: gather its near pairs whose octagons
+    meet, compute and add their forces (and under the frictional law write their history, 0 for
+    its near pairs that do not touch: the ones outside the near list were zeroed when it was
+    made). The same block, forces and history as _pair_chunk / _pair_chunk_frictional of chunk c."""
+    lo = c * SOA_CHUNK
+    n = near_count[c]
+    m = gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X)
+    if paper:
+        _block_forces(pairs, m, prm[P_Y], cand, X, R, force)
+    else:
+        _gather_motion(X, m, pairs, cand, gear, inv_dt, hist)
+        for i in range(lo, lo + n):
+            hist[near[i], 0] = 0.0
+            hist[near[i], 1] = 0.0
+        _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist)
+
+
 @njit(cache=True)
-def pairs_scatter_frictional(pairs, npairs, gear, wv, box, size, prm, cand, X, R, force, hist):
-    """``pairs_scatter`` under the frictional law; updates hist [K, 2] (one step's worth)."""
-    branchy = npairs <= PREDICTABLE_PAIRS
+def pairs_scatter_near(pairs, near, near_count, npairs, gear, wv, box, size, prm, cand, X, R, force, hist):
+    """Contact forces of the listed pairs added into force [N, 3], in pair order, through the near
+    list (update_near): the serial step's pairs. Scratch slot 0 of cand, X, R. Under the
+    frictional law (prm[P_LAW]) updates hist [K, 2]. The same bits as pairs_scatter over the
+    whole list (and, frictional, the step before the near list: tests/test_speed_paths.py)."""
+    paper = prm[P_LAW] == CONTACT_PAPER
     inv_dt = 1.0 / prm[P_DT]
-    for lo in range(0, npairs, SOA_CHUNK):
-        _pair_chunk_frictional(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, prm, inv_dt,
-                               cand[0], X[0], R[0], force, branchy, hist)
+    for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
+        _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand[0], X[0], R[0], force,
+                    hist, paper)
+
+
+@njit(cache=True, inline="always")
+def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force, branchy):
+    """Contact forces of the listed pairs lo..hi−1 added into force [N, 3], in pair order: gather
+    the box-overlapping ones into one scratch slot (cand [C], X [17·W], R [7·W]), compute them on
+    SIMD lanes, add. ``branchy``: gather with gather_pair_block_branchy (the same block)."""
+    if branchy:
+        m = gather_pair_block_branchy(pairs, lo, hi, gear, wv, box, size, cand, X)
+    else:
+        m = gather_pair_block(pairs, lo, hi, gear, wv, box, size, cand, X)
+    _block_forces(pairs, m, Y, cand, X, R, force)
+
+
+@njit(cache=True, inline="always")
+def _gather_motion(X, m, pairs, cand, gear, inv_dt, hist):
+    """Rows 17–22 of the frictional block (friction.frictional_forces_soa) for its columns 0..m−1:
+    v_b − v_a (cm/s), the spins ω_a, ω_b (rad/s) and the pair's stored history ξ (cm)."""
+    C = SOA_STRIDE
+    for i in range(m):
+        k = cand[i]
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
+        X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
+        X[19 * C + i] = gear[1, a, 2] * inv_dt
+        X[20 * C + i] = gear[1, b, 2] * inv_dt
+        X[21 * C + i] = hist[k, 0]
+        X[22 * C + i] = hist[k, 1]
 
 
 @njit(cache=True, parallel=True)
@@ -478,16 +599,16 @@ def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
 
 
 @njit(cache=True, parallel=True)
-def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
-                          lX, lR, lane_force, prm, hist):
-    """The parallel step's force region: the pair chunks and link blocks dealt to LANES lanes (chunk c to lane
-    c mod LANES), each adding into its own force buffer lane_force [LANES, N, 3] with its own
-    scratch slot. Which lane adds what depends on LANES alone, not on the number of threads, so
-    the sums (and a resumed run) are the same on any thread count. Under the frictional law
+def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, prm, cand, pX, pR, link_ij,
+                          link_blk, inv_dt, lX, lR, lane_force, hist):
+    """The parallel step's force region: the pair chunks (through the near list, _near_chunk) and
+    link blocks dealt to LANES lanes (chunk c to lane c mod LANES), each adding into its own force
+    buffer lane_force [LANES, N, 3] with its own scratch slot. Which lane adds what depends on
+    LANES and the pair list alone, not on the number of threads or on when the near list was made,
+    so the sums (and a resumed run) are the same on any thread count. Under the frictional law
     (prm[P_LAW]) each chunk updates its pairs' rows of hist [K, 2]."""
     nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
     nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
-    branchy = npairs <= PREDICTABLE_PAIRS
     paper = prm[P_LAW] == CONTACT_PAPER
     for lane in prange(LANES):
         f = lane_force[lane]
@@ -496,13 +617,8 @@ def forces_lanes_parallel(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, l
             f[i, 1] = 0.0
             f[i, 2] = 0.0
         for c in range(lane, nchunks, LANES):
-            lo = c * SOA_CHUNK
-            if paper:
-                _pair_chunk(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, Y, cand[lane], pX[lane],
-                            pR[lane], f, branchy)
-            else:
-                _pair_chunk_frictional(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, prm, inv_dt,
-                                       cand[lane], pX[lane], pR[lane], f, branchy, hist)
+            _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand[lane], pX[lane],
+                        pR[lane], f, hist, paper)
         for c in range(lane, nblocks, LANES):
             _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
 
@@ -527,18 +643,23 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
                    driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                    pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
                    wv, box, trig, cand, pX, pR, lX, lR, pair_out, link_out, force, prm, clock, coef,
-                   hist, pairs_old, hist_old, im3):
+                   hist, pairs_old, hist_old, im3, near, near_count, near_ref, near_int):
     """Run nsteps steps on one thread. Returns STATUS_OK or STATUS_OVERFLOW (pair list too small).
     Under the frictional law (prm[P_LAW]) hist [K, 2] holds the listed pairs' tangential
     displacement, carried across rebuilds with the scratch pairs_old [K, 2], hist_old [K, 2].
     im3 [2, N, 3] scratch (integrate.fill_inverse_masses). Each step's corrector and the next
-    step's predictor run as one pass (integrate.correct_predict): the same bits as the two apart."""
+    step's predictor run as one pass (integrate.correct_predict): the same bits as the two apart.
+    The pairs go through the near list (update_near; near [K], near_count [K // SOA_CHUNK + 1],
+    near_ref [N, 3], near_int [2] scratch), made anew at the start of the call: the same bits as
+    through the whole list."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     paper = prm[P_LAW] == CONTACT_PAPER
     fill_inverse_masses(inv_mass, inv_inertia, im3)
+    stale = True
+    builds = nl_int[2]
     if nsteps > 0:
         predict_flat(gear)
     for step in range(nsteps):
@@ -553,10 +674,11 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
         if st != STATUS_OK:
             return st
         frames(gear, verts, wv, box, mass, prm, force, trig)
-        if paper:
-            pairs_scatter(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, force)
-        else:
-            pairs_scatter_frictional(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
+        update_near(gear, rb, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int,
+                    stale or nl_int[2] != builds, hist, not paper)
+        stale = False
+        builds = nl_int[2]
+        pairs_scatter_near(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
         links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
         if step == nsteps - 1:
             correct_flat(gear, force, im3, half_dt2, coef)
@@ -570,19 +692,22 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
                      driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
                      wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm, clock, coef,
-                     hist, pairs_old, hist_old):
+                     hist, pairs_old, hist_old, near, near_count, near_ref, near_int):
     """Same as advance_serial over Numba's threads, in four parallel regions per step: predict,
     frames, the force lanes (pairs and links), and the sum of the lanes with the corrector. (One
     region per kernel: Numba has no barrier inside one, and the per-body kernels only vectorise as
     loops over all bodies from index 0; blocks of them ran slower.) The ring drive and the
     pair-list rebuild run on one thread between them. lane_force [LANES, N, 3] scratch; cand, pX,
     pR, lX, lR need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial
-    sums). hist, pairs_old, hist_old as in advance_serial."""
+    sums). hist, pairs_old, hist_old and the near list as in advance_serial (made on one thread
+    between the regions)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     paper = prm[P_LAW] == CONTACT_PAPER
+    stale = True
+    builds = nl_int[2]
     if nsteps > 0:
         predict_parallel(gear)
     for step in range(nsteps):
@@ -597,8 +722,12 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
         if st != STATUS_OK:
             return st
         frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
-        forces_lanes_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, link_ij, link_blk,
-                              inv_dt, lX, lR, lane_force, prm, hist)
+        update_near(gear, rb, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int,
+                    stale or nl_int[2] != builds, hist, not paper)
+        stale = False
+        builds = nl_int[2]
+        forces_lanes_parallel(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, link_ij,
+                              link_blk, inv_dt, lX, lR, lane_force, hist)
         reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef, step < nsteps - 1)
     return STATUS_OK
 

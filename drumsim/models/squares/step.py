@@ -43,6 +43,7 @@ class SquaresStepper(Stepper):
         self.prm[K.P_KT] = cfg["contact.tangential_stiffness"]
         self.prm[K.P_GT] = cfg["contact.tangential_damping"]
         self.prm[K.P_DOP] = E.dop_half_margin(self.verts)
+        self.prm[K.P_NEAR] = E.NEAR_MARGIN * cfg["grains.size_min"]
         self.frictional = self.law != K.CONTACT_PAPER
         for b in (self.nb, self.nb_api):
             # structure-of-arrays pair blocks, one slot per possible thread (engine.pairs_*); the
@@ -65,6 +66,13 @@ class SquaresStepper(Stepper):
         self.api_box = np.zeros((n, E.BOX_COLS))
         # the parallel step's force lanes (engine.LANES buffers)
         self.lane_force = np.zeros((E.LANES, n, 3))
+        # the run's near list (engine.update_near): made at the start of every advance call, so it
+        # is never stale after a restore, a set_state or a checkpoint
+        cap = len(self.nb.pairs)
+        self.near = np.zeros(cap, dtype=np.int64)
+        self.near_count = np.zeros(cap // SOA_CHUNK + 1, dtype=np.int64)
+        self.near_ref = np.zeros((n, 3))
+        self.near_int = np.zeros(2, dtype=np.int64)
 
     def _advance_kernel(self, nsteps: int) -> int:
         b = self.nb
@@ -75,14 +83,16 @@ class SquaresStepper(Stepper):
                                       b.body_start, b.body_entries, b.nl_ref, b.nl_int, self.cell_start,
                                       b.cell_next, b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR,
                                       self.lX, self.lR, self.lane_force, self.force_buf, self.prm, self.clock,
-                                      self.coef, b.hist, self.pairs_old, self.hist_old)
+                                      self.coef, b.hist, self.pairs_old, self.hist_old,
+                                      self.near, self.near_count, self.near_ref, self.near_int)
         return E.advance_serial(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts,
                                 self.rb, self.size, self.grain, self.species, self.driven, self.drive_ref,
                                 self.link_ij, self.link_blk, self.link_start, self.link_entries, b.pairs,
                                 b.body_start, b.body_entries, b.nl_ref, b.nl_int, self.cell_start, b.cell_next,
                                 b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR, self.lX, self.lR,
                                 b.pair_out, self.link_out, self.force_buf, self.prm, self.clock, self.coef,
-                                b.hist, self.pairs_old, self.hist_old, self.im3)
+                                b.hist, self.pairs_old, self.hist_old, self.im3, self.near, self.near_count,
+                                self.near_ref, self.near_int)
 
     def _evaluate_kernel(self, force_build: bool) -> int:
         b = self.nb_api
