@@ -549,10 +549,10 @@ def test_near_list_holds_every_pair_that_can_meet_until_it_is_made_anew(seed):
     wv, box = _octagons(gear, verts, h)
     i, j = np.triu_indices(n, 1)
     pairs = np.ascontiguousarray(np.stack([i, j], axis=1).astype(np.int64))
-    near = np.zeros(len(pairs), dtype=np.int64)
+    near = np.zeros((len(pairs), 3), dtype=np.int64)
     count = np.zeros(len(pairs) // SOA_CHUNK + 1, dtype=np.int64)
     E.build_near(pairs, len(pairs), box, 2.0 * m, near, count, np.zeros((1, 2)), False)
-    kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c]] for c in range(len(count))])
+    kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c], 0] for c in range(len(count))])
     assert np.all(np.diff(kept) > 0)                      # in list order
     # exactly the pairs whose octagons are at most 2m apart along an axis or a diagonal
     a, b = pairs[:, 0], pairs[:, 1]
@@ -595,13 +595,13 @@ def test_near_list_zeroes_the_history_of_the_pairs_it_leaves_out():
     pairs = np.ascontiguousarray(np.stack([i, j], axis=1).astype(np.int64))
     hist = rng.normal(size=(len(pairs), 2))
     before = hist.copy()
-    near = np.zeros(len(pairs), dtype=np.int64)
+    near = np.zeros((len(pairs), 3), dtype=np.int64)
     count = np.zeros(len(pairs) // SOA_CHUNK + 1, dtype=np.int64)
     prm = K.empty_prm()
     prm[K.P_NEAR] = 0.01
     ref, nint = np.zeros((300, 3)), np.zeros(2, dtype=np.int64)
     E.update_near(gear, rb, pairs, len(pairs), box, prm, near, count, ref, nint, True, hist, True)
-    kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c]] for c in range(len(count))])
+    kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c], 0] for c in range(len(count))])
     out = np.setdiff1d(np.arange(len(pairs)), kept)
     assert len(out) > 1000 and len(kept) > 100
     # update_near's gap is 2·prm[P_NEAR]; it records where it made the list and how long it is

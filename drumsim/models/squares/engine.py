@@ -301,8 +301,10 @@ def near_moved(gear, near_ref, rb):
 @njit(cache=True)
 def build_near(pairs, npairs, box, gap, near, near_count, hist, zero_hist):
     """The near list of the listed pairs 0..npairs−1: for chunk c of SOA_CHUNK listed pairs, the
-    indices of those whose octagons are at most ``gap`` (cm) apart, in list order, at
-    near[c·SOA_CHUNK : c·SOA_CHUNK + near_count[c]] (near [K], near_count [K // SOA_CHUNK + 1]).
+    listed pairs whose octagons are at most ``gap`` (cm) apart, in list order, as rows (k, a, b)
+    (index into pairs, the two bodies) of near[c·SOA_CHUNK : c·SOA_CHUNK + near_count[c]]
+    (near [K, 3], near_count [K // SOA_CHUNK + 1]); the bodies are copied so that the step reads
+    them without going through pairs.
     With ``zero_hist`` the frictional history hist [K, 2] of the pairs left out is set to 0, as the
     step sets it for every listed pair that does not touch."""
     for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
@@ -310,14 +312,18 @@ def build_near(pairs, npairs, box, gap, near, near_count, hist, zero_hist):
         hi = min(lo + SOA_CHUNK, npairs)
         j = lo
         for k in range(lo, hi):
-            far = octagons_apart_by(box, pairs[k, 0], pairs[k, 1], gap)
-            near[j] = k
+            a = pairs[k, 0]
+            b = pairs[k, 1]
+            far = octagons_apart_by(box, a, b, gap)
+            near[j, 0] = k
+            near[j, 1] = a
+            near[j, 2] = b
             j += 0 if far else 1
         near_count[c] = j - lo
         if zero_hist:
             p = lo
             for k in range(lo, hi):
-                if p < j and near[p] == k:
+                if p < j and near[p, 0] == k:
                     p += 1
                 else:
                     hist[k, 0] = 0.0
@@ -347,18 +353,17 @@ def update_near(gear, rb, pairs, npairs, box, prm, near, near_count, near_ref, n
 
 @njit(cache=True)
 def gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X):
-    """``gather_pair_block`` over the near entries near[lo:lo+n] (one chunk of the near list): the
+    """``gather_pair_block`` over the near rows near[lo:lo+n] (one chunk of the near list): the
     pairs among them whose octagons meet (boxes_apart, diagonals_apart) into cand[0:m] and columns
     0..m−1 of X, in list order. Returns m. Most near pairs pass, so the test is a branch the
     predictor gets right."""
     m = 0
     for i in range(lo, lo + n):
-        k = near[i]
-        a = pairs[k, 0]
-        b = pairs[k, 1]
+        a = near[i, 1]
+        b = near[i, 2]
         if boxes_apart(box, a, b) or diagonals_apart(box, a, b):
             continue
-        cand[m] = k
+        cand[m] = near[i, 0]
         _gather_column(X, m, a, b, gear, wv, size)
         m += 1
     return m
@@ -420,8 +425,8 @@ def _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, ca
     else:
         _gather_motion(X, m, pairs, cand, gear, inv_dt, hist)
         for i in range(lo, lo + n):
-            hist[near[i], 0] = 0.0
-            hist[near[i], 1] = 0.0
+            hist[near[i, 0], 0] = 0.0
+            hist[near[i, 0], 1] = 0.0
         _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist)
 
 
@@ -649,7 +654,7 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
     displacement, carried across rebuilds with the scratch pairs_old [K, 2], hist_old [K, 2].
     im3 [2, N, 3] scratch (integrate.fill_inverse_masses). Each step's corrector and the next
     step's predictor run as one pass (integrate.correct_predict): the same bits as the two apart.
-    The pairs go through the near list (update_near; near [K], near_count [K // SOA_CHUNK + 1],
+    The pairs go through the near list (update_near; near [K, 3], near_count [K // SOA_CHUNK + 1],
     near_ref [N, 3], near_int [2] scratch), made anew at the start of the call: the same bits as
     through the whole list."""
     dt = prm[P_DT]

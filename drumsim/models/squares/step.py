@@ -69,7 +69,7 @@ class SquaresStepper(Stepper):
         # the run's near list (engine.update_near): made at the start of every advance call, so it
         # is never stale after a restore, a set_state or a checkpoint
         cap = len(self.nb.pairs)
-        self.near = np.zeros(cap, dtype=np.int64)
+        self.near = np.zeros((cap, 3), dtype=np.int64)
         self.near_count = np.zeros(cap // SOA_CHUNK + 1, dtype=np.int64)
         self.near_ref = np.zeros((n, 3))
         self.near_int = np.zeros(2, dtype=np.int64)
