@@ -107,8 +107,8 @@ def _near_list(st, npairs):
     """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
     for the force kernels that take it (engine.update_near)."""
     near, count = st.near.copy(), st.near_count.copy()
-    E.update_near(st.gear, st.rb, st.nb.pairs, npairs, st.box, st.prm, near, count, st.near_ref.copy(),
-                  st.near_int.copy(), True, st.nb.hist.copy(), False)
+    E.update_near(st.gear, st.nb.pairs, npairs, st.box, st.prm, near, count, st.near_ref.copy(),
+                  st.near_int.copy(), True, 0.0, st.nb.hist.copy(), False)
     return near, count
 
 def timed(kernel, *args, reps):

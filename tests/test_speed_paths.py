@@ -584,6 +584,36 @@ def test_near_list_holds_every_pair_that_can_meet_until_it_is_made_anew(seed):
     assert set(np.flatnonzero(meet0)) <= set(kept)
 
 
+def test_frames_moved_is_frames_and_both_motion_checks(settled_sim):
+    """engine.frames_moved (the serial step's frames with the two lists' motion checks in the same
+    pass): wv, box, force and trig bit for bit those of frames, the squared displacement the pair
+    list's check (rebuild._moved) compares with (skin/2)², and the near list's bound, near_moved."""
+    from drumsim.models.common.rebuild import maybe_rebuild
+
+    st = settled_sim.stepper
+    rng = np.random.default_rng(5)
+    gear = st.gear.copy()
+    nl_ref = np.ascontiguousarray(gear[0, :, :2] + rng.normal(scale=1e-3, size=(st.n, 2)))
+    near_ref = np.ascontiguousarray(gear[0] + rng.normal(scale=1e-3, size=(st.n, 3)))
+    out = [np.zeros_like(a) for a in (st.wv, st.box, st.force_buf, st.trig)]
+    ref = [np.zeros_like(a) for a in (st.wv, st.box, st.force_buf, st.trig)]
+    d2, dn = E.frames_moved(gear, st.verts, out[0], out[1], st.mass, st.prm, out[2], out[3], nl_ref, near_ref, st.rb)
+    E.frames(gear, st.verts, ref[0], ref[1], st.mass, st.prm, ref[2], ref[3])
+    for a, b in zip(out, ref):
+        assert np.array_equal(a, b)
+    assert d2 == ((gear[0, :, :2] - nl_ref) ** 2).sum(axis=1).max()
+    assert dn == E.near_moved(gear, near_ref, st.rb) > 0
+    # the pair list's own check agrees on which side of (skin/2)² this is
+    prm = st.prm.copy()
+    for skin in (1.9 * np.sqrt(d2), 2.1 * np.sqrt(d2)):
+        prm[K.P_SKIN] = skin
+        nl_int = st.nb.nl_int.copy()
+        maybe_rebuild(gear, st.rb, st.grain, prm, st.nb.pairs.copy(), st.nb.body_start.copy(),
+                      st.nb.body_entries.copy(), nl_ref.copy(), nl_int, st.cell_start.copy(), st.nb.cell_next.copy(),
+                      st.nb.cell_tmp.copy(), False, False)
+        assert (nl_int[2] > st.nb.nl_int[2]) == (d2 > (0.5 * skin) ** 2)
+
+
 def test_near_list_zeroes_the_history_of_the_pairs_it_leaves_out():
     """update_near (a new list: the pairs within 2·prm[P_NEAR]) with zero_hist: the frictional
     history of every listed pair left out is 0 (as the whole-list step set it, those pairs not
@@ -600,7 +630,7 @@ def test_near_list_zeroes_the_history_of_the_pairs_it_leaves_out():
     prm = K.empty_prm()
     prm[K.P_NEAR] = 0.01
     ref, nint = np.zeros((300, 3)), np.zeros(2, dtype=np.int64)
-    E.update_near(gear, rb, pairs, len(pairs), box, prm, near, count, ref, nint, True, hist, True)
+    E.update_near(gear, pairs, len(pairs), box, prm, near, count, ref, nint, True, 0.0, hist, True)
     kept = np.concatenate([near[c * SOA_CHUNK:c * SOA_CHUNK + count[c], 0] for c in range(len(count))])
     out = np.setdiff1d(np.arange(len(pairs)), kept)
     assert len(out) > 1000 and len(kept) > 100
@@ -634,7 +664,7 @@ def test_frictional_pairs_through_the_near_list_equal_the_whole_list():
     h_new, h_old = hist.copy(), hist.copy()
     f_new, f_old = f0.copy(), f0.copy()
     near, count, ref, nint = _near(st)
-    E.update_near(st.gear, st.rb, b.pairs, npairs, box, st.prm, near, count, ref, nint, True, h_new, True)
+    E.update_near(st.gear, b.pairs, npairs, box, st.prm, near, count, ref, nint, True, 0.0, h_new, True)
     assert 0 < nint[1] < npairs
     E.pairs_scatter_near(b.pairs, near, count, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
                          b.pR.copy(), f_new, h_new)

@@ -47,8 +47,8 @@ from ...integrate import (correct_body, correct_flat, correct_predict, fill_inve
                           predict_parallel)
 from ...geometry import COLLINEAR_TOL
 from ...simd_math import sincos
-from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DOP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU, P_NEAR,
-                                P_OMEGA, P_Y, STATUS_OK)
+from ..common.constants import (CONTACT_PAPER, P_CDAMP, P_DOP, P_DRAG, P_DT, P_GT, P_GX, P_GY, P_KT, P_LAW, P_MU,
+                                P_NEAR, P_OMEGA, P_SKIN, P_Y, STATUS_OK)
 from ..common.drive import drive_all
 from ..common.gather import gather_parallel
 from ..common.rebuild import maybe_rebuild, maybe_rebuild_history
@@ -179,6 +179,27 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
     body_trig(gear, trig[0], trig[1])
     for i in prange(gear.shape[1]):
         _frame(i, gear, verts, wv, box, mass, prm, force, trig)
+
+
+@njit(cache=True, error_model="numpy")
+def frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref, rb):
+    """``frames``, and in the same pass over the bodies the two lists' motion checks: returns
+    (the largest squared displacement since the pair list's build, nl_ref [N, 2], cm², as
+    rebuild._moved computes it; the largest near_moved bound since the near list's, near_ref [N, 3],
+    cm). The serial step's: one pass over the bodies instead of three."""
+    body_trig(gear, trig[0], trig[1])
+    d2max = 0.0
+    dmax = 0.0
+    for i in range(gear.shape[1]):
+        _frame(i, gear, verts, wv, box, mass, prm, force, trig)
+        dx = gear[0, i, 0] - nl_ref[i, 0]
+        dy = gear[0, i, 1] - nl_ref[i, 1]
+        d2 = dx * dx + dy * dy
+        d2max = d2 if d2 > d2max else d2max
+        d = (abs(gear[0, i, 0] - near_ref[i, 0]) + abs(gear[0, i, 1] - near_ref[i, 1])
+             + NEAR_ROT * rb[i] * abs(gear[0, i, 2] - near_ref[i, 2]))
+        dmax = d if d > dmax else dmax
+    return d2max, dmax
 
 
 @njit(cache=True, inline="always")
@@ -331,13 +352,14 @@ def build_near(pairs, npairs, box, gap, near, near_count, hist, zero_hist):
 
 
 @njit(cache=True)
-def update_near(gear, rb, pairs, npairs, box, prm, near, near_count, near_ref, near_int, stale, hist, zero_hist):
+def update_near(gear, pairs, npairs, box, prm, near, near_count, near_ref, near_int, stale, moved, hist,
+                zero_hist):
     """Make the near list anew (build_near, gap 2·prm[P_NEAR]) when ``stale`` (the pair list was
-    just rebuilt, or the advance call is new) or when near_moved reaches NEAR_SLACK·prm[P_NEAR];
-    near_ref [N, 3] takes the positions it was made at. near_int [2]: lists made, and the pairs in
-    the latest (statistics)."""
+    just rebuilt, or the advance call is new) or when ``moved``, near_moved's bound at this state
+    (cm), reaches NEAR_SLACK·prm[P_NEAR]; near_ref [N, 3] takes the positions it was made at.
+    near_int [2]: lists made, and the pairs in the latest (statistics)."""
     m = prm[P_NEAR]
-    if not stale and near_moved(gear, near_ref, rb) < NEAR_SLACK * m:
+    if not stale and moved < NEAR_SLACK * m:
         return
     build_near(pairs, npairs, box, 2.0 * m, near, near_count, hist, zero_hist)
     for i in range(gear.shape[1]):
@@ -656,33 +678,37 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
     step's predictor run as one pass (integrate.correct_predict): the same bits as the two apart.
     The pairs go through the near list (update_near; near [K, 3], near_count [K // SOA_CHUNK + 1],
     near_ref [N, 3], near_int [2] scratch), made anew at the start of the call: the same bits as
-    through the whole list."""
+    through the whole list. frames_moved checks both lists' motion in its pass over the bodies, so
+    the pair list is rebuilt after the frames (which do not depend on it) at the same steps as
+    before."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     paper = prm[P_LAW] == CONTACT_PAPER
     fill_inverse_masses(inv_mass, inv_inertia, im3)
+    half_skin = 0.5 * prm[P_SKIN]
     stale = True
-    builds = nl_int[2]
     if nsteps > 0:
         predict_flat(gear)
     for step in range(nsteps):
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
-        if paper:
-            st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                               cell_start, cell_next, cell_tmp, False, False)
-        else:
-            st = maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                                       cell_start, cell_next, cell_tmp, False, False, hist, pairs_old, hist_old)
-        if st != STATUS_OK:
-            return st
-        frames(gear, verts, wv, box, mass, prm, force, trig)
-        update_near(gear, rb, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int,
-                    stale or nl_int[2] != builds, hist, not paper)
+        # frames and both lists' motion checks in one pass (the list is not an input of frames)
+        d2, dnear = frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref, rb)
+        if d2 > half_skin * half_skin:
+            if paper:
+                st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                                   cell_start, cell_next, cell_tmp, True, False)
+            else:
+                st = maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                                           cell_start, cell_next, cell_tmp, True, False, hist, pairs_old, hist_old)
+            if st != STATUS_OK:
+                return st
+            stale = True
+        update_near(gear, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int, stale, dnear, hist,
+                    not paper)
         stale = False
-        builds = nl_int[2]
         pairs_scatter_near(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
         links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
         if step == nsteps - 1:
@@ -727,8 +753,8 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
         if st != STATUS_OK:
             return st
         frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
-        update_near(gear, rb, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int,
-                    stale or nl_int[2] != builds, hist, not paper)
+        update_near(gear, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int,
+                    stale or nl_int[2] != builds, near_moved(gear, near_ref, rb), hist, not paper)
         stale = False
         builds = nl_int[2]
         forces_lanes_parallel(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, link_ij,
