@@ -162,6 +162,31 @@ def correct_predict(gear, force, im3, half_dt2, coef):
         _predict_store(g, j, r0, r1, r2, r3, r4, r5)
 
 
+@njit(cache=True, inline="always")
+def gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict):
+    """The flat passes over bodies lo..hi−1 alone, on the flat views g [6, 3N], f [3N], inv and on
+    [3N] of gear, force and im3: with do_correct their corrector (correct_flat), with do_predict
+    their predictor (predict_flat), both in one pass (correct_predict); bit for bit those kernels
+    over these bodies. For parallel regions that take the bodies in blocks."""
+    c0, c1, c2, c3, c4, c5 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    if do_correct and do_predict:
+        for j in range(3 * lo, 3 * hi):
+            r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
+            _predict_store(g, j, r0, r1, r2, r3, r4, r5)
+    elif do_correct:
+        for j in range(3 * lo, 3 * hi):
+            r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
+            g[0, j] = r0
+            g[1, j] = r1
+            g[2, j] = r2
+            g[3, j] = r3
+            g[4, j] = r4
+            g[5, j] = r5
+    elif do_predict:
+        for j in range(3 * lo, 3 * hi):
+            _predict_store(g, j, g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j])
+
+
 @njit(cache=True)
 def gear_oscillator(omega, dt, nsteps, c0):
     """Integrate x'' = −ω² x from x = 1, v = 0 with the Gear scheme; returns x [nsteps + 1].

@@ -103,6 +103,15 @@ def timed_from(kernel, *args, state, reps):
 
 
 
+def _im3(st):
+    """The per-coordinate inverse masses of the flat Gear passes (integrate.fill_inverse_masses)."""
+    from drumsim.integrate import fill_inverse_masses
+
+    im3 = np.zeros((2, st.n, 3))
+    fill_inverse_masses(st.inv_mass, st.inv_inertia, im3)
+    return im3
+
+
 def _near_list(st, npairs):
     """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
     for the force kernels that take it (engine.update_near)."""
@@ -193,8 +202,8 @@ def profile(name, reps):
         lanes["force lanes (pairs, links)"] = timed(
             E.forces_lanes_parallel, b.pairs, *near, npairs, st.gear, st.wv, st.box, st.size, st.prm, b.cand,
             b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist, reps=reps)
-        parallel["sum lanes, correct"] = timed_from(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass,
-                                                    st.inv_inertia, half_dt2, st.coef, state=g, reps=reps)
+        parallel["sum lanes, correct, predict"] = timed_from(E.reduce_correct_parallel, f, st.lane_force, g, _im3(st),
+                                                             half_dt2, st.coef, True, state=g, reps=reps)
     else:
         serial["pair-list check (driven bodies)"] = timed(ED.driven_moved, st.gear, st.driven,
                                                           np.ascontiguousarray(ref), st.prm, reps=reps)
@@ -203,7 +212,7 @@ def profile(name, reps):
             st.cg_state.copy(), st.prm, st.lane_force, reps=reps)
         # correct then predict on a copy: the state drifts over the repetitions, the work does not
         parallel["sum lanes, springs, couples, correct, predict, spins, check"] = timed_from(
-            ED.bodies_disks_parallel, True, True, f, st.lane_force, g, st.mass, st.inv_mass, st.inv_inertia,
+            ED.bodies_disks_parallel, True, True, f, st.lane_force, g, st.mass, st.inv_mass, _im3(st),
             st.prm, st.cg_start, st.cg_state.copy(), st.cg_link_start, st.link_ij, st.link_par,
             np.ascontiguousarray(ref), half_dt2, st.coef, state=g, reps=reps)
     serial[f"rebuild ({t_build:.0f} µs every {interval:.0f} steps)"] = t_build / interval

@@ -116,6 +116,18 @@ def _box_pass(pairs, npairs, box):
 
 
 
+def _reduce_masses(st):
+    """reduce_correct_parallel's mass arguments: im3 [2, N, 3] since 2026-12-24 (the flat passes),
+    (inv_mass, inv_inertia) in older checkouts."""
+    import inspect
+
+    if "im3" in inspect.signature(E.reduce_correct_parallel.py_func).parameters:
+        im3 = np.zeros((2, st.n, 3))
+        fill_inverse_masses(st.inv_mass, st.inv_inertia, im3)
+        return (im3,)
+    return st.inv_mass, st.inv_inertia
+
+
 def _near_list(st, npairs):
     """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
     for the force kernels that take it (engine.update_near)."""
@@ -165,9 +177,11 @@ def main():
             ("force lanes (pairs, links)",
              timed(E.forces_lanes_parallel, b.pairs, *_near_list(st, npairs), npairs, *state, st.size, st.prm,
                    b.cand, b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist,
-                   reps=reps)),
+                   reps=reps) if hasattr(E, "update_near") else   # a checkout before the near list
+             timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand, b.pX, b.pR,
+                   st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, st.prm, b.hist, reps=reps)),
             ("sum lanes, correct" + (", predict" if correct_predict else ""),
-             timed(E.reduce_correct_parallel, f, st.lane_force, g, st.inv_mass, st.inv_inertia, half_dt2, st.coef,
+             timed(E.reduce_correct_parallel, f, st.lane_force, g, *_reduce_masses(st), half_dt2, st.coef,
                    *((True,) if correct_predict else ()), reps=reps)),
         ]
     else:

@@ -261,7 +261,7 @@ def test_fused_parallel_step_equals_old_parallel_step(settled_sim, threads):
                 b.body_start.copy(), b.body_entries.copy(), nl_ref, nl_int, st.cell_start.copy(), b.cell_next.copy(),
                 b.cell_tmp.copy(), np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), b.cand, b.pX,
                 b.pR, st.lX, st.lR, np.zeros_like(st.lane_force), force, st.prm, clock, st.coef, b.hist,
-                st.pairs_old, st.hist_old, *_near(st))
+                st.pairs_old, st.hist_old, *_near(st), st.im3.copy())
         else:
             status = advance_parallel_old(
                 1, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size, st.grain, st.driven,
@@ -348,7 +348,7 @@ def _one_path_steps(st, parallel, nsteps, threads):
             np.zeros_like(st.trig), b.cand.copy(), b.pX.copy(), b.pR.copy(), st.lX.copy(), st.lR.copy())
     if parallel:
         status = E.advance_parallel(*args, lane_force, force, prm, clock, st.coef, b.hist, st.pairs_old, st.hist_old,
-                                    *_near(st))
+                                    *_near(st), st.im3.copy())
     else:
         status = E.advance_serial(*args, b.pair_out.copy(), st.link_out.copy(), force, prm, clock, st.coef, b.hist,
                                   st.pairs_old, st.hist_old, st.im3, *_near(st))
@@ -420,6 +420,40 @@ def test_flat_corrector_and_predictor_equal_the_per_body_ones(seed):
         I.correct_body(body, force, inv_mass, inv_inertia, h, coef, i)
         I.predict_body(body, i)
     assert np.array_equal(body, ref)
+
+
+@pytest.mark.parametrize("block", [1, 7, 64])
+def test_gear_range_in_blocks_equals_the_flat_passes(block):
+    """integrate.gear_range (the disks' parallel region corrects and predicts its bodies in blocks)
+    over consecutive blocks of bodies: correct_predict, correct_flat and predict_flat bit for bit,
+    driven bodies (inverse mass 0) left to the predictor alone."""
+    from drumsim import integrate as I
+
+    rng = np.random.default_rng(block)
+    n = 203
+    gear = rng.normal(size=(6, n, 3)) * np.array([1.0, 1e-3, 1e-6, 1e-9, 1e-12, 1e-15])[:, None, None]
+    force = rng.normal(size=(n, 3))
+    inv_mass = rng.uniform(0.5, 2.0, n)
+    inv_inertia = rng.uniform(10.0, 20.0, n)
+    inv_mass[rng.choice(n, 20, replace=False)] = 0.0
+    coef = I.corrector_coefficients(3.0 / 16.0)
+    h = 0.5 * 8.5e-6 ** 2
+    im3 = np.zeros((2, n, 3))
+    I.fill_inverse_masses(inv_mass, inv_inertia, im3)
+    refs = {(True, True): I.correct_predict, (True, False): I.correct_flat}
+    for do_correct, do_predict in ((True, True), (True, False), (False, True)):
+        ref = gear.copy()
+        if do_correct:
+            refs[(True, do_predict)](ref, force, im3, h, coef)
+        else:
+            I.predict_flat(ref)
+        got = gear.copy()
+        g, f = got.reshape(6, 3 * n), force.reshape(3 * n)
+        for lo in range(0, n, block):
+            I.gear_range(g, f, im3[0].reshape(3 * n), im3[1].reshape(3 * n), h, coef, lo, min(lo + block, n),
+                         do_correct, do_predict)
+        assert np.array_equal(got, ref), (do_correct, do_predict)
+        assert not np.array_equal(got, gear)
 
 
 def _serial_steps(st, nsteps, old, near_margin=None, chunk=None):
@@ -701,7 +735,7 @@ def test_parallel_step_equals_the_parallel_step_before_issue_22(threads):
             status = E.advance_parallel(60, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb, st.size,
                                         st.grain, st.species, st.driven, st.drive_ref, st.link_ij, st.link_blk,
                                         st.link_start, st.link_entries, *lists, prm, clock, st.coef, b.hist,
-                                        st.pairs_old, st.hist_old, *_near(st))
+                                        st.pairs_old, st.hist_old, *_near(st), st.im3.copy())
         else:
             status = advance_parallel_before_22(60, gear, st.inv_mass, st.inv_inertia, st.mass, st.verts, st.rb,
                                                 st.size, st.grain, st.driven, st.drive_ref, st.link_ij, st.link_blk,

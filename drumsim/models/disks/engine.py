@@ -46,7 +46,7 @@ import math
 
 from numba import njit, prange
 
-from ...integrate import correct_body, correct_flat, correct_predict, fill_inverse_masses, predict_body, predict_flat
+from ...integrate import correct_flat, correct_predict, fill_inverse_masses, gear_range, predict_flat
 from ..common.constants import (P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA,
                                 P_SKIN, STATUS_OK)
 from ..common.drive import drive_all as drive_walls
@@ -58,6 +58,9 @@ SQRT_HALF = math.sqrt(0.5)
 # the parallel step's force lanes (advance_disks_parallel), each with its own force buffer: the
 # sums depend on this number, not on the thread count (as the squares' engine.LANES)
 LANES = 4
+# the parallel per-body region takes the bodies that are not in a compound grain in blocks of this
+# many, each corrected and predicted by the flat passes (integrate.gear_range, which vectorise)
+BODY_BLOCK = 64
 
 
 # ------------------------------------------------------------------------------------------------
@@ -339,16 +342,18 @@ def forces_lanes_disks_parallel(pairs, npairs, gear, rb, inv_mass, grain, cg_sta
 
 
 @njit(cache=True, parallel=True)
-def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass, inv_mass, inv_inertia, prm,
+def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass, inv_mass, im3, prm,
                           cg_start, cg_state, cg_link_start, link_ij, link_par, nl_ref, half_dt2, coef):
     """The parallel step's per-body region, over units: each compound grain (its bodies
-    cg_start[g] … cg_start[g+1] − 1) is one unit, every other body one unit of its own.
+    cg_start[g] … cg_start[g+1] − 1) is one unit, the other bodies units of BODY_BLOCK bodies.
 
     ``do_correct``: force = gravity and drag (``external``'s arithmetic, at the predicted state) +
     the lanes in lane order (each lane entry set back to 0 once read), + the grain's springs
     (links cg_link_start[g] … cg_link_start[g+1] − 1, which join bodies of grain g alone;
     ``springs_scatter``'s arithmetic); a grain's contact torques handed to it as a couple
-    (``grain_couples``); then the corrector. Without do_correct the lanes are zeroed. ``do_predict``:
+    (``grain_couples``); then the corrector (the flat pass over the unit's bodies,
+    integrate.gear_range, with im3 [2, N, 3] from fill_inverse_masses). Without do_correct the
+    lanes are zeroed. ``do_predict``:
     then the next step's predictor, each grain's spin
     (``grain_spins``, into cg_state) from its predicted bodies, and the pair-list check of the bodies
     that are not driven (inverse mass ≠ 0; the driver checks the driven ones after the ring drive).
@@ -364,13 +369,19 @@ def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass,
     inv_dt = 1.0 / prm[P_DT]
     half = 0.5 * prm[P_SKIN]
     moved = 0
-    for u in prange(ncg + n - first):
+    n3 = 3 * n
+    g = gear.reshape((6, n3))
+    f = force.reshape(n3)
+    inv = im3[0].reshape(n3)
+    on = im3[1].reshape(n3)
+    nblk = (n - first + BODY_BLOCK - 1) // BODY_BLOCK
+    for u in prange(ncg + nblk):
         if u < ncg:
             lo = cg_start[u]
             hi = cg_start[u + 1]
         else:
-            lo = first + u - ncg
-            hi = lo + 1
+            lo = first + (u - ncg) * BODY_BLOCK
+            hi = min(lo + BODY_BLOCK, n)
         m_u = 0
         if do_correct:
             for a in range(lo, hi):
@@ -410,17 +421,15 @@ def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass,
                 for a in range(lo, hi):
                     force[a, 0] -= s * mass[a] * (gear[0, a, 1] - yc)
                     force[a, 1] += s * mass[a] * (gear[0, a, 0] - xc)
-            for a in range(lo, hi):
-                correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, a)
         else:
             for a in range(lo, hi):
                 for lane in range(LANES):
                     lane_force[lane, a, 0] = 0.0
                     lane_force[lane, a, 1] = 0.0
                     lane_force[lane, a, 2] = 0.0
+        gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict)
         if do_predict:
             for a in range(lo, hi):
-                predict_body(gear, a)
                 if inv_mass[a] != 0.0:
                     dx = gear[0, a, 0] - nl_ref[a, 0]
                     dy = gear[0, a, 1] - nl_ref[a, 1]
@@ -516,7 +525,7 @@ def advance_disks_serial(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, gr
 def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, grain, driven, drive_ref,
                            link_ij, link_par, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
                            cell_next, cell_tmp, lane_force, force, cg_start, cg_state, cg_link_start, prm, clock,
-                           coef):
+                           coef, im3):
     """Same as advance_disks_serial over Numba's threads, in two parallel regions per step: the
     pairs' force lanes (forces_lanes_disks_parallel) and the per-body region (bodies_disks_parallel:
     the sum of the lanes, the grains' springs and couples, the corrector, and the next step's
@@ -525,14 +534,16 @@ def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, 
     first); cg_link_start [Gc+1] the first spring of each compound grain (the springs of grain g
     join its own bodies). Equal to advance_disks_serial to round-off (the lanes' partial sums), and
     the same on any thread count. The driven bodies must be exactly those of inverse mass 0 (the
-    list check of the others is in the per-body region), none of them in a compound grain."""
+    list check of the others is in the per-body region), none of them in a compound grain. im3
+    [2, N, 3] scratch (integrate.fill_inverse_masses)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     moved = 0
+    fill_inverse_masses(inv_mass, inv_inertia, im3)
     if nsteps > 0:
-        moved = bodies_disks_parallel(False, True, force, lane_force, gear, mass, inv_mass, inv_inertia, prm,
+        moved = bodies_disks_parallel(False, True, force, lane_force, gear, mass, inv_mass, im3, prm,
                                       cg_start, cg_state, cg_link_start, link_ij, link_par, nl_ref, half_dt2, coef)
     for step in range(nsteps):
         clock[0] += omega * dt
@@ -544,7 +555,7 @@ def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, 
                 return st
         forces_lanes_disks_parallel(pairs, nl_int[0], gear, rb, inv_mass, grain, cg_state, prm, lane_force)
         moved = bodies_disks_parallel(True, step + 1 < nsteps, force, lane_force, gear, mass, inv_mass,
-                                      inv_inertia, prm, cg_start, cg_state, cg_link_start, link_ij, link_par,
+                                      im3, prm, cg_start, cg_state, cg_link_start, link_ij, link_par,
                                       nl_ref, half_dt2, coef)
     grain_orientations(cg_start, gear, mass, inv_dt, cg_state)
     return STATUS_OK

@@ -49,7 +49,7 @@ class DiskStepper(Stepper):
                                              self.link_par, b.pairs, b.body_start, b.body_entries, b.nl_ref,
                                              b.nl_int, self.cell_start, b.cell_next, b.cell_tmp, self.lane_force,
                                              self.force_buf, self.cg_start, self.cg_state, self.cg_link_start,
-                                             self.prm, self.clock, self.coef)
+                                             self.prm, self.clock, self.coef, self.im3)
         return ED.advance_disks_serial(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.rb,
                                        self.size, self.grain, self.driven, self.drive_ref, self.link_ij,
                                        self.link_par, self.link_start, self.link_entries, b.pairs, b.body_start,

@@ -43,7 +43,7 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
 
 from numba import njit, prange
 
-from ...integrate import (correct_body, correct_flat, correct_predict, fill_inverse_masses, predict_body, predict_flat,
+from ...integrate import (correct_flat, correct_predict, fill_inverse_masses, gear_range, predict_flat,
                           predict_parallel)
 from ...geometry import COLLINEAR_TOL
 from ...simd_math import sincos
@@ -59,6 +59,9 @@ from .friction import frictional_forces_soa
 # the parallel step's force lanes (advance_parallel), each with its own buffer and scratch slot:
 # the sums depend on this number, not on the thread count
 LANES = 4
+# the parallel step's last region takes the bodies in blocks of this many, each corrected and
+# predicted by the flat passes (integrate.gear_range, which vectorise)
+BODY_BLOCK = 64
 # up to this many listed pairs the box test is a branch (gather_pair_block_branchy): the branch
 # predictor learns its outcomes, which change little from one step to the next; beyond, it cannot,
 # and the branch-free compaction (gather_pair_block) is faster. Measured on the 2-vCPU Xeon of
@@ -651,18 +654,27 @@ def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, 
 
 
 @njit(cache=True, parallel=True)
-def reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef, then_predict):
-    """The parallel step's last region, per body: force += the lanes' sums (lane 0 first), then the
-    corrector, and with ``then_predict`` the next step's predictor (bit for bit the separate calls)."""
-    for i in prange(force.shape[0]):
-        for d in range(3):
-            s = force[i, d]
-            for lane in range(LANES):
-                s += lane_force[lane, i, d]
-            force[i, d] = s
-        correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, i)
-        if then_predict:
-            predict_body(gear, i)
+def reduce_correct_parallel(force, lane_force, gear, im3, half_dt2, coef, then_predict):
+    """The parallel step's last region, over blocks of BODY_BLOCK bodies: force += the lanes' sums
+    (lane 0 first), then the corrector, and with ``then_predict`` the next step's predictor, as the
+    flat passes over the block (integrate.gear_range; im3 [2, N, 3] from fill_inverse_masses): bit
+    for bit the separate calls."""
+    n = force.shape[0]
+    n3 = 3 * n
+    g = gear.reshape((6, n3))
+    f = force.reshape(n3)
+    inv = im3[0].reshape(n3)
+    on = im3[1].reshape(n3)
+    for blk in prange((n + BODY_BLOCK - 1) // BODY_BLOCK):
+        lo = blk * BODY_BLOCK
+        hi = min(lo + BODY_BLOCK, n)
+        for i in range(lo, hi):
+            for d in range(3):
+                s = force[i, d]
+                for lane in range(LANES):
+                    s += lane_force[lane, i, d]
+                force[i, d] = s
+        gear_range(g, f, inv, on, half_dt2, coef, lo, hi, True, then_predict)
 
 
 @njit(cache=True)
@@ -723,20 +735,21 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
                      driven, drive_ref, link_ij, link_blk, link_start, link_entries,
                      pairs, body_start, body_entries, nl_ref, nl_int, cell_start, cell_next, cell_tmp,
                      wv, box, trig, cand, pX, pR, lX, lR, lane_force, force, prm, clock, coef,
-                     hist, pairs_old, hist_old, near, near_count, near_ref, near_int):
+                     hist, pairs_old, hist_old, near, near_count, near_ref, near_int, im3):
     """Same as advance_serial over Numba's threads, in four parallel regions per step: predict,
     frames, the force lanes (pairs and links), and the sum of the lanes with the corrector. (One
     region per kernel: Numba has no barrier inside one, and the per-body kernels only vectorise as
     loops over all bodies from index 0; blocks of them ran slower.) The ring drive and the
     pair-list rebuild run on one thread between them. lane_force [LANES, N, 3] scratch; cand, pX,
     pR, lX, lR need at least LANES slots. Equal to advance_serial to round-off (the lanes' partial
-    sums). hist, pairs_old, hist_old and the near list as in advance_serial (made on one thread
-    between the regions)."""
+    sums). hist, pairs_old, hist_old, im3 and the near list as in advance_serial (the near list
+    made on one thread between the regions)."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
     omega = prm[P_OMEGA]
     paper = prm[P_LAW] == CONTACT_PAPER
+    fill_inverse_masses(inv_mass, inv_inertia, im3)
     stale = True
     builds = nl_int[2]
     if nsteps > 0:
@@ -759,7 +772,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
         builds = nl_int[2]
         forces_lanes_parallel(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, link_ij,
                               link_blk, inv_dt, lX, lR, lane_force, hist)
-        reduce_correct_parallel(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef, step < nsteps - 1)
+        reduce_correct_parallel(force, lane_force, gear, im3, half_dt2, coef, step < nsteps - 1)
     return STATUS_OK
 
 

@@ -84,7 +84,7 @@ class SquaresStepper(Stepper):
                                       b.cell_next, b.cell_tmp, self.wv, self.box, self.trig, b.cand, b.pX, b.pR,
                                       self.lX, self.lR, self.lane_force, self.force_buf, self.prm, self.clock,
                                       self.coef, b.hist, self.pairs_old, self.hist_old,
-                                      self.near, self.near_count, self.near_ref, self.near_int)
+                                      self.near, self.near_count, self.near_ref, self.near_int, self.im3)
         return E.advance_serial(nsteps, self.gear, self.inv_mass, self.inv_inertia, self.mass, self.verts,
                                 self.rb, self.size, self.grain, self.species, self.driven, self.drive_ref,
                                 self.link_ij, self.link_blk, self.link_start, self.link_entries, b.pairs,
