@@ -128,40 +128,6 @@ def predict_flat(gear):
         _predict_store(g, j, g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j])
 
 
-@njit(cache=True)
-def correct_flat(gear, force, im3, half_dt2, coef):
-    """``correct``, bit for bit, as one loop over the 3N coordinates; im3 from fill_inverse_masses."""
-    n3 = gear.shape[1] * 3
-    g = gear.reshape((6, n3))
-    f = force.reshape(n3)
-    inv = im3[0].reshape(n3)
-    on = im3[1].reshape(n3)
-    c0, c1, c2, c3, c4, c5 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
-    for j in range(n3):
-        r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
-        g[0, j] = r0
-        g[1, j] = r1
-        g[2, j] = r2
-        g[3, j] = r3
-        g[4, j] = r4
-        g[5, j] = r5
-
-
-@njit(cache=True)
-def correct_predict(gear, force, im3, half_dt2, coef):
-    """``correct`` of this step and ``predict`` of the next in one pass over the stack (each value
-    read and written once instead of twice), bit for bit the two calls in a row."""
-    n3 = gear.shape[1] * 3
-    g = gear.reshape((6, n3))
-    f = force.reshape(n3)
-    inv = im3[0].reshape(n3)
-    on = im3[1].reshape(n3)
-    c0, c1, c2, c3, c4, c5 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
-    for j in range(n3):
-        r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
-        _predict_store(g, j, r0, r1, r2, r3, r4, r5)
-
-
 @njit(cache=True, inline="always")
 def gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict):
     """The flat passes over bodies lo..hi−1 alone, on the flat views g [6, 3N], f [3N], inv and on
@@ -185,6 +151,23 @@ def gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict):
     elif do_predict:
         for j in range(3 * lo, 3 * hi):
             _predict_store(g, j, g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j])
+
+
+@njit(cache=True)
+def correct_flat(gear, force, im3, half_dt2, coef):
+    """``correct``, bit for bit, as one loop over the 3N coordinates; im3 from fill_inverse_masses."""
+    n3 = gear.shape[1] * 3
+    gear_range(gear.reshape((6, n3)), force.reshape(n3), im3[0].reshape(n3), im3[1].reshape(n3), half_dt2, coef,
+               0, gear.shape[1], True, False)
+
+
+@njit(cache=True)
+def correct_predict(gear, force, im3, half_dt2, coef):
+    """``correct`` of this step and ``predict`` of the next in one pass over the stack (each value
+    read and written once instead of twice), bit for bit the two calls in a row."""
+    n3 = gear.shape[1] * 3
+    gear_range(gear.reshape((6, n3)), force.reshape(n3), im3[0].reshape(n3), im3[1].reshape(n3), half_dt2, coef,
+               0, gear.shape[1], True, True)
 
 
 @njit(cache=True)

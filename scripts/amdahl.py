@@ -102,7 +102,6 @@ def timed_from(kernel, *args, state, reps):
     return max((t1 - t0) - (t2 - t1), 0.0) / reps * 1e6
 
 
-
 def _im3(st):
     """The per-coordinate inverse masses of the flat Gear passes (integrate.fill_inverse_masses)."""
     from drumsim.integrate import fill_inverse_masses
@@ -111,14 +110,6 @@ def _im3(st):
     fill_inverse_masses(st.inv_mass, st.inv_inertia, im3)
     return im3
 
-
-def _near_list(st, npairs):
-    """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
-    for the force kernels that take it (engine.update_near)."""
-    near, count = st.near.copy(), st.near_count.copy()
-    E.update_near(st.gear, st.nb.pairs, npairs, st.box, st.prm, near, count, st.near_ref.copy(),
-                  st.near_int.copy(), True, 0.0, st.nb.hist.copy(), False)
-    return near, count
 
 def timed(kernel, *args, reps):
     """µs per call of kernel(*args) over ``reps`` calls after a compiling one."""
@@ -198,7 +189,7 @@ def profile(name, reps):
         parallel["predict"] = timed_from(predict_parallel, g, state=g, reps=reps)
         parallel["frames"] = timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass,
                                    st.prm, f, st.trig.copy(), reps=reps)
-        near = _near_list(st, npairs)
+        near = st.near_list()
         lanes["force lanes (pairs, links)"] = timed(
             E.forces_lanes_parallel, b.pairs, *near, npairs, st.gear, st.wv, st.box, st.size, st.prm, b.cand,
             b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist, reps=reps)

@@ -128,14 +128,6 @@ def _reduce_masses(st):
     return st.inv_mass, st.inv_inertia
 
 
-def _near_list(st, npairs):
-    """The squares stepper's near list made at its current octagons (st.box): (near, near_count)
-    for the force kernels that take it (engine.update_near)."""
-    near, count = st.near.copy(), st.near_count.copy()
-    E.update_near(st.gear, st.nb.pairs, npairs, st.box, st.prm, near, count, st.near_ref.copy(),
-                  st.near_int.copy(), True, 0.0, st.nb.hist.copy(), False)
-    return near, count
-
 def timed(kernel, *args, reps):
     """µs per call of kernel(*args), timed over ``reps`` calls after a compiling one."""
     _repeat(1, kernel, args)
@@ -175,7 +167,7 @@ def main():
             ("frames", timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass, st.prm, f,
                              st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
-             timed(E.forces_lanes_parallel, b.pairs, *_near_list(st, npairs), npairs, *state, st.size, st.prm,
+             timed(E.forces_lanes_parallel, b.pairs, *st.near_list(), npairs, *state, st.size, st.prm,
                    b.cand, b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist,
                    reps=reps) if hasattr(E, "update_near") else   # a checkout before the near list
              timed(E.forces_lanes_parallel, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand, b.pX, b.pR,

@@ -677,6 +677,18 @@ def reduce_correct_parallel(force, lane_force, gear, im3, half_dt2, coef, then_p
         gear_range(g, f, inv, on, half_dt2, coef, lo, hi, True, then_predict)
 
 
+@njit(cache=True, inline="always")
+def _rebuild_list(paper, force_build, gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                  cell_start, cell_next, cell_tmp, hist, pairs_old, hist_old):
+    """The step's pair-list check and rebuild (rebuild.maybe_rebuild; under the frictional law
+    maybe_rebuild_history, which carries hist across), without the CSR index. Returns the status."""
+    if paper:
+        return maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
+                             cell_next, cell_tmp, force_build, False)
+    return maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int, cell_start,
+                                 cell_next, cell_tmp, force_build, False, hist, pairs_old, hist_old)
+
+
 @njit(cache=True)
 def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, grain, species,
                    driven, drive_ref, link_ij, link_blk, link_start, link_entries,
@@ -709,12 +721,8 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
         # frames and both lists' motion checks in one pass (the list is not an input of frames)
         d2, dnear = frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref, rb)
         if d2 > half_skin * half_skin:
-            if paper:
-                st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                                   cell_start, cell_next, cell_tmp, True, False)
-            else:
-                st = maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                                           cell_start, cell_next, cell_tmp, True, False, hist, pairs_old, hist_old)
+            st = _rebuild_list(paper, True, gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                               cell_start, cell_next, cell_tmp, hist, pairs_old, hist_old)
             if st != STATUS_OK:
                 return st
             stale = True
@@ -757,12 +765,8 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
     for step in range(nsteps):
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
-        if paper:
-            st = maybe_rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                               cell_start, cell_next, cell_tmp, False, False)
-        else:
-            st = maybe_rebuild_history(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
-                                       cell_start, cell_next, cell_tmp, False, False, hist, pairs_old, hist_old)
+        st = _rebuild_list(paper, False, gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
+                           cell_start, cell_next, cell_tmp, hist, pairs_old, hist_old)
         if st != STATUS_OK:
             return st
         frames_parallel(gear, verts, wv, box, mass, prm, force, trig)

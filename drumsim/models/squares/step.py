@@ -94,6 +94,15 @@ class SquaresStepper(Stepper):
                                 b.hist, self.pairs_old, self.hist_old, self.im3, self.near, self.near_count,
                                 self.near_ref, self.near_int)
 
+    def near_list(self):
+        """The run's near list made anew at the octagons the last step's frames left in ``box``:
+        copies (near [K, 3], near_count), for tools that time the force kernels on a frozen state
+        (scripts/profile_step.py, scripts/amdahl.py)."""
+        near, count = self.near.copy(), self.near_count.copy()
+        E.update_near(self.gear, self.nb.pairs, int(self.nb.nl_int[0]), self.box, self.prm, near, count,
+                      self.near_ref.copy(), self.near_int.copy(), True, 0.0, self.nb.hist.copy(), False)
+        return near, count
+
     def _evaluate_kernel(self, force_build: bool) -> int:
         b = self.nb_api
         if self.frictional:
