@@ -203,7 +203,7 @@ def profile(name, reps):
             st.cg_state.copy(), st.prm, st.lane_force, reps=reps)
         # correct then predict on a copy: the state drifts over the repetitions, the work does not
         parallel["sum lanes, springs, couples, correct, predict, spins, check"] = timed_from(
-            ED.bodies_disks_parallel, True, True, f, st.lane_force, g, st.mass, st.inv_mass, _im3(st),
+            ED.bodies_disks_parallel, True, True, f, st.lane_force, g, st.mass, st.inv_mass, st.inv_inertia, _im3(st),
             st.prm, st.cg_start, st.cg_state.copy(), st.cg_link_start, st.link_ij, st.link_par,
             np.ascontiguousarray(ref), half_dt2, st.coef, state=g, reps=reps)
     serial[f"rebuild ({t_build:.0f} µs every {interval:.0f} steps)"] = t_build / interval

@@ -356,6 +356,28 @@ def _one_path_steps(st, parallel, nsteps, threads):
     return gear, force, lane_force
 
 
+def test_near_list_pairs_equal_the_whole_list_on_a_long_list(crowded_sim):
+    """pairs_scatter_near on a list longer than PREDICTABLE_PAIRS (the near list's branch-free
+    compaction) against pairs_scatter over the whole list (its own branch-free compaction): the
+    same forces bit for bit."""
+    st = crowded_sim.stepper
+    b = st.nb
+    npairs = int(b.nl_int[0])
+    assert npairs > E.PREDICTABLE_PAIRS
+    wv, box, trig, f0 = np.zeros_like(st.wv), np.zeros_like(st.box), np.zeros_like(st.trig), np.zeros_like(st.force_buf)
+    E.frames(st.gear, st.verts, wv, box, st.mass, st.prm, f0, trig)
+    near, count, ref, nint = _near(st)
+    E.update_near(st.gear, b.pairs, npairs, box, st.prm, near, count, ref, nint, True, 0.0, b.hist, False)
+    assert nint[1] < 0.8 * npairs
+    got, want = f0.copy(), f0.copy()
+    E.pairs_scatter_near(b.pairs, near, count, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
+                         b.pR.copy(), got, b.hist)
+    E.pairs_scatter(b.pairs, npairs, st.gear, wv, box, st.size, st.prm[K.P_Y], b.cand.copy(), b.pX.copy(),
+                    b.pR.copy(), want)
+    assert np.count_nonzero(got != f0) > 1000
+    assert np.array_equal(got, want)
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 def test_parallel_step_equals_serial_step_on_every_lane(crowded_sim, threads):
     """Two steps of advance_parallel against two of advance_serial on a state where every force

@@ -46,7 +46,8 @@ import math
 
 from numba import njit, prange
 
-from ...integrate import correct_flat, correct_predict, fill_inverse_masses, gear_range, predict_flat
+from ...integrate import (correct_body, correct_flat, correct_predict, fill_inverse_masses, gear_range, predict_body,
+                          predict_flat)
 from ..common.constants import (P_DISK_GN, P_DISK_GS, P_DISK_MU, P_DISK_Y, P_DRAG, P_DT, P_GX, P_GY, P_OMEGA,
                                 P_SKIN, STATUS_OK)
 from ..common.drive import drive_all as drive_walls
@@ -342,7 +343,7 @@ def forces_lanes_disks_parallel(pairs, npairs, gear, rb, inv_mass, grain, cg_sta
 
 
 @njit(cache=True, parallel=True)
-def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass, inv_mass, im3, prm,
+def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass, inv_mass, inv_inertia, im3, prm,
                           cg_start, cg_state, cg_link_start, link_ij, link_par, nl_ref, half_dt2, coef):
     """The parallel step's per-body region, over units: each compound grain (its bodies
     cg_start[g] … cg_start[g+1] − 1) is one unit, the other bodies units of BODY_BLOCK bodies.
@@ -351,8 +352,8 @@ def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass,
     the lanes in lane order (each lane entry set back to 0 once read), + the grain's springs
     (links cg_link_start[g] … cg_link_start[g+1] − 1, which join bodies of grain g alone;
     ``springs_scatter``'s arithmetic); a grain's contact torques handed to it as a couple
-    (``grain_couples``); then the corrector (the flat pass over the unit's bodies,
-    integrate.gear_range, with im3 [2, N, 3] from fill_inverse_masses). Without do_correct the
+    (``grain_couples``); then the corrector (for a block, the flat pass over its bodies,
+    integrate.gear_range, with im3 [2, N, 3] from fill_inverse_masses; for a grain, per body). Without do_correct the
     lanes are zeroed. ``do_predict``:
     then the next step's predictor, each grain's spin
     (``grain_spins``, into cg_state) from its predicted bodies, and the pair-list check of the bodies
@@ -427,7 +428,14 @@ def bodies_disks_parallel(do_correct, do_predict, force, lane_force, gear, mass,
                     lane_force[lane, a, 0] = 0.0
                     lane_force[lane, a, 1] = 0.0
                     lane_force[lane, a, 2] = 0.0
-        gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict)
+        if u < ncg:   # a compound grain's few bodies: the per-body passes (a flat loop of 15 is all set-up)
+            for a in range(lo, hi):
+                if do_correct:
+                    correct_body(gear, force, inv_mass, inv_inertia, half_dt2, coef, a)
+                if do_predict:
+                    predict_body(gear, a)
+        else:
+            gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict)
         if do_predict:
             for a in range(lo, hi):
                 if inv_mass[a] != 0.0:
@@ -543,7 +551,7 @@ def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, 
     moved = 0
     fill_inverse_masses(inv_mass, inv_inertia, im3)
     if nsteps > 0:
-        moved = bodies_disks_parallel(False, True, force, lane_force, gear, mass, inv_mass, im3, prm,
+        moved = bodies_disks_parallel(False, True, force, lane_force, gear, mass, inv_mass, inv_inertia, im3, prm,
                                       cg_start, cg_state, cg_link_start, link_ij, link_par, nl_ref, half_dt2, coef)
     for step in range(nsteps):
         clock[0] += omega * dt
@@ -555,7 +563,7 @@ def advance_disks_parallel(nsteps, gear, inv_mass, inv_inertia, mass, rb, size, 
                 return st
         forces_lanes_disks_parallel(pairs, nl_int[0], gear, rb, inv_mass, grain, cg_state, prm, lane_force)
         moved = bodies_disks_parallel(True, step + 1 < nsteps, force, lane_force, gear, mass, inv_mass,
-                                      im3, prm, cg_start, cg_state, cg_link_start, link_ij, link_par,
+                                      inv_inertia, im3, prm, cg_start, cg_state, cg_link_start, link_ij, link_par,
                                       nl_ref, half_dt2, coef)
     grain_orientations(cg_start, gear, mass, inv_dt, cg_state)
     return STATUS_OK

@@ -377,20 +377,31 @@ def update_near(gear, pairs, npairs, box, prm, near, near_count, near_ref, near_
 
 
 @njit(cache=True)
-def gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X):
+def gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X, branchy):
     """``gather_pair_block`` over the near rows near[lo:lo+n] (one chunk of the near list): the
     pairs among them whose octagons meet (boxes_apart, diagonals_apart) into cand[0:m] and columns
-    0..m−1 of X, in list order. Returns m. Most near pairs pass, so the test is a branch the
-    predictor gets right."""
+    0..m−1 of X, in list order. Returns m. ``branchy``: the test as a branch, which the predictor
+    learns while the list is short (PREDICTABLE_PAIRS); else a branch-free compaction of the
+    passing rows first and the gather second. The same block either way."""
     m = 0
+    if branchy:
+        for i in range(lo, lo + n):
+            a = near[i, 1]
+            b = near[i, 2]
+            if boxes_apart(box, a, b) or diagonals_apart(box, a, b):
+                continue
+            cand[m] = near[i, 0]
+            _gather_column(X, m, a, b, gear, wv, size)
+            m += 1
+        return m
     for i in range(lo, lo + n):
-        a = near[i, 1]
-        b = near[i, 2]
-        if boxes_apart(box, a, b) or diagonals_apart(box, a, b):
-            continue
-        cand[m] = near[i, 0]
-        _gather_column(X, m, a, b, gear, wv, size)
-        m += 1
+        miss = boxes_apart(box, near[i, 1], near[i, 2]) | diagonals_apart(box, near[i, 1], near[i, 2])
+        cand[m] = i
+        m += 0 if miss else 1
+    for j in range(m):
+        i = cand[j]
+        _gather_column(X, j, near[i, 1], near[i, 2], gear, wv, size)
+        cand[j] = near[i, 0]
     return m
 
 
@@ -437,14 +448,15 @@ def _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist):
 
 
 @njit(cache=True, inline="always")
-def _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand, X, R, force, hist, paper):
+def _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand, X, R, force, hist, paper,
+                branchy):
     """Chunk c of the listed pairs through the near list: gather its near pairs whose octagons
     meet, compute and add their forces (and under the frictional law write their history, 0 for
     its near pairs that do not touch: the ones outside the near list were zeroed when it was
     made). The same block, forces and history as _pair_chunk / _pair_chunk_frictional of chunk c."""
     lo = c * SOA_CHUNK
     n = near_count[c]
-    m = gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X)
+    m = gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X, branchy)
     if paper:
         _block_forces(pairs, m, prm[P_Y], cand, X, R, force)
     else:
@@ -463,9 +475,10 @@ def pairs_scatter_near(pairs, near, near_count, npairs, gear, wv, box, size, prm
     whole list (and, frictional, the step before the near list: tests/test_speed_paths.py)."""
     paper = prm[P_LAW] == CONTACT_PAPER
     inv_dt = 1.0 / prm[P_DT]
+    branchy = npairs <= PREDICTABLE_PAIRS
     for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
         _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand[0], X[0], R[0], force,
-                    hist, paper)
+                    hist, paper, branchy)
 
 
 @njit(cache=True, inline="always")
@@ -640,6 +653,7 @@ def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, 
     nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
     nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
     paper = prm[P_LAW] == CONTACT_PAPER
+    branchy = npairs <= PREDICTABLE_PAIRS
     for lane in prange(LANES):
         f = lane_force[lane]
         for i in range(f.shape[0]):
@@ -648,7 +662,7 @@ def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, 
             f[i, 2] = 0.0
         for c in range(lane, nchunks, LANES):
             _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand[lane], pX[lane],
-                        pR[lane], f, hist, paper)
+                        pR[lane], f, hist, paper, branchy)
         for c in range(lane, nblocks, LANES):
             _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
 
