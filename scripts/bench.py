@@ -157,26 +157,35 @@ sys.path.insert(0, sys.argv[4])
 import numba
 from bench import WARM_STEPS, case_simulation
 name, steps, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+windows = int(sys.argv[5]) if len(sys.argv) > 5 else 1
 sim, made = case_simulation(name, threads)
 sim.advance(WARM_STEPS)                                # compiles the kernels, first rebuild
-t0 = time.perf_counter()
-sim.advance(steps)
-wall = time.perf_counter() - t0
+wall = 0.0
+best = 0.0
+for w in range(windows):                               # the steps in equal windows, each timed
+    n = steps // windows + (1 if w < steps % windows else 0)
+    t0 = time.perf_counter()
+    sim.advance(n)
+    dw = time.perf_counter() - t0
+    wall += dw
+    best = max(best, n / dw)
 grains = int((sim.bodies.grain >= 0).sum())
-print("RESULT " + json.dumps({"wall_s": wall, "grain_bodies": grains, "bodies": sim.n, "dt": sim.dt,
-                              "threads": numba.get_num_threads(), "parallel": sim.parallel,
-                              "made_cache_s": made}))
+print("RESULT " + json.dumps({"wall_s": wall, "best_window_steps_per_s": best, "grain_bodies": grains,
+                              "bodies": sim.n, "dt": sim.dt, "threads": numba.get_num_threads(),
+                              "parallel": sim.parallel, "made_cache_s": made}))
 """
 
 
-def bench_case(name: str, threads: int, steps: int, tree: str | Path | None = None) -> dict:
+def bench_case(name: str, threads: int, steps: int, tree: str | Path | None = None, windows: int = 1) -> dict:
     """Time ``steps`` steps of case ``name`` on ``threads`` Numba threads (1: the serial path, more:
     the parallel path) in a fresh process, with the drumsim of checkout ``tree`` (default: this
     one; the child runs in that directory, which comes first on its sys.path). Returns the BENCH
-    fields."""
+    fields, and ``best_window_steps_per_s``: the steps timed in ``windows`` equal windows, the
+    fastest one's rate (a burst of a shared host's load only slows a window down)."""
     c = CASES[name]
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, "-c", CHILD, name, str(steps), str(threads), str(Path(__file__).parent)],
+    out = subprocess.run([sys.executable, "-c", CHILD, name, str(steps), str(threads), str(Path(__file__).parent),
+                          str(windows)],
                          capture_output=True, text=True, env=env, cwd=tree or ROOT, check=False)
     m = re.search(r"RESULT (.*)", out.stdout)
     if not m:
@@ -189,7 +198,7 @@ def bench_case(name: str, threads: int, steps: int, tree: str | Path | None = No
     return {"name": f"drumsim-{c['shape']}", "case": name, "N": c["over"]["grains.n_grains"], "threads": threads,
             "steps": steps, "dt": r["dt"], "wall_s": r["wall_s"], "steps_per_s": sps, "unit": unit,
             "body_steps_per_s": sps * r["grain_bodies"], "ns_per_body_step": 1e9 / (sps * r["grain_bodies"]),
-            "bodies": r["bodies"]}
+            "bodies": r["bodies"], "best_window_steps_per_s": r["best_window_steps_per_s"]}
 
 
 def bench_line(r: dict) -> str:

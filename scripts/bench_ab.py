@@ -7,11 +7,14 @@ each ``--threads`` count. The same-round pairs meet the same machine, which is w
 mean something on a shared VM.
 
     python scripts/bench_ab.py BEFORE_TREE AFTER_TREE [--cases n250 disks compound] [--rounds 3]
-                               [--steps-scale 1.0] [--threads 1 2]
+                               [--steps-scale 1.0] [--threads 1 2] [--windows 1]
 
 BEFORE_TREE, AFTER_TREE: checkouts (e.g. ``git worktree add --detach ../before c7c696a``). Prints
 steps/s per round and per case the best, the median and the after/before same-round ratio; with
-several thread counts also each tree's threads/1-thread same-round ratio.
+several thread counts also each tree's threads/1-thread same-round ratio. ``--windows W`` times
+each process's steps in W equal windows and takes its fastest (a shared host's bursts of load
+only slow a window down; 2026-12-24 on this VM, a case's rate swung by 30–45 % from one process
+to the next, and the fastest window of 5 by a few %).
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps-scale", type=float, default=1.0)
     ap.add_argument("--threads", type=int, nargs="+", default=[1],
                     help="thread counts (more than 1: the parallel path), each timed in every round")
+    ap.add_argument("--windows", type=int, default=1,
+                    help="time each process's steps in this many windows and take the fastest")
     a = ap.parse_args(argv)
     trees = {"before": str(Path(a.before).resolve()), "after": str(Path(a.after).resolve())}
     res: dict = {}
@@ -45,9 +50,11 @@ def main(argv=None) -> int:
                     # the child runs in ``tree``, so that its drumsim is imported (PYTHONPATH alone
                     # comes after the child's working directory on sys.path)
                     os.environ["PYTHONPATH"] = tree
-                    out = bench.bench_case(name, t, int(bench.CASES[name]["steps"] * a.steps_scale), tree=tree)
-                    res.setdefault((name, t, label), []).append(out["steps_per_s"])
-                    print(f"round {r + 1} {name} threads={t} {label}: {out['steps_per_s']:.1f} steps/s", flush=True)
+                    out = bench.bench_case(name, t, int(bench.CASES[name]["steps"] * a.steps_scale), tree=tree,
+                                           windows=a.windows)
+                    rate = out["best_window_steps_per_s"] if a.windows > 1 else out["steps_per_s"]
+                    res.setdefault((name, t, label), []).append(rate)
+                    print(f"round {r + 1} {name} threads={t} {label}: {rate:.1f} steps/s", flush=True)
     print("| case | threads | before: best, median (steps/s) | after: best, median | after/before (same-round median, "
           "bests) |")
     print("|---|---|---|---|---|")
