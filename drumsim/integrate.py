@@ -11,7 +11,7 @@ than the arithmetic.
 """
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, uint64
 
 C0_VELOCITY = 3.0 / 16.0
 C0_POSITION = 3.0 / 20.0
@@ -135,12 +135,18 @@ def gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict):
     their predictor (predict_flat), both in one pass (correct_predict); bit for bit those kernels
     over these bodies. For parallel regions that take the bodies in blocks."""
     c0, c1, c2, c3, c4, c5 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    # unsigned indices from a runtime offset: with signed ones Numba checks each for wraparound,
+    # and the loop stays scalar (docs/ARCHITECTURE.md, "Pitfalls")
+    j0 = uint64(3 * lo)
+    n = 3 * (hi - lo)
     if do_correct and do_predict:
-        for j in range(3 * lo, 3 * hi):
+        for t in range(n):
+            j = j0 + uint64(t)
             r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
             _predict_store(g, j, r0, r1, r2, r3, r4, r5)
     elif do_correct:
-        for j in range(3 * lo, 3 * hi):
+        for t in range(n):
+            j = j0 + uint64(t)
             r0, r1, r2, r3, r4, r5 = _correct_coord(g, f, inv, on, j, half_dt2, c0, c1, c2, c3, c4, c5)
             g[0, j] = r0
             g[1, j] = r1
@@ -149,7 +155,8 @@ def gear_range(g, f, inv, on, half_dt2, coef, lo, hi, do_correct, do_predict):
             g[4, j] = r4
             g[5, j] = r5
     elif do_predict:
-        for j in range(3 * lo, 3 * hi):
+        for t in range(n):
+            j = j0 + uint64(t)
             _predict_store(g, j, g[0, j], g[1, j], g[2, j], g[3, j], g[4, j], g[5, j])
 
 
