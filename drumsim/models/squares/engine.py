@@ -34,6 +34,10 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks of the box-overlapping pairs: indices,
                           inputs and results, S slots of C = SOA_CHUNK columns with rows
                           W = SOA_STRIDE apart (contact.contact_forces_soa)
+    near [K, 3], near_count [K // SOA_CHUNK + 1], near_ref [N, 3] (cm, rad), near_int [2]
+                          the near list: per chunk of listed pairs, rows (k, a, b) of the pairs whose
+                          octagons were within 2·prm[P_NEAR] at near_ref (update_near)
+    im3 [2, N, 3]         per-coordinate inverse masses of the flat Gear passes (1/g, 1/(g·cm²))
     pair_out [K, 7]       per pair: fbx, fby, ta, tb, Q, depth ratio, fallback
     link_out [L, 5]       per link: fax, fay, ta, tb, energy
     force [N, 3]          total force (dyn) and torque (dyn·cm) per body at the last evaluation
