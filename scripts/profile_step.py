@@ -74,6 +74,7 @@ def _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_i
 # the gather the step uses for a list of this length (a drumsim before 2026-12-15 has one gather)
 _GATHER_BRANCHY = getattr(E, "gather_pair_block_branchy", E.gather_pair_block)
 _PREDICTABLE = getattr(E, "PREDICTABLE_PAIRS", 1 << 62)
+_NEAR_ALL = hasattr(E, "gather_near_all")
 
 
 @njit
@@ -94,6 +95,19 @@ def _gather_with(branchy, pairs, npairs, gear, wv, box, size, cand, X):
             _GATHER_BRANCHY(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
         else:
             E.gather_pair_block(pairs, lo, min(lo + SOA_CHUNK, npairs), gear, wv, box, size, cand[0], X[0])
+
+
+@njit
+def _near_gather(pairs, near, near_count, npairs, gear, wv, box, size, cand, X):
+    """The near list's gather of every chunk (the first part of pairs_scatter_near; before 2026-12-25
+    the octagon test came first, gather_near_block)."""
+    branchy = npairs <= _PREDICTABLE
+    for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
+        if _NEAR_ALL:
+            E.gather_near_all(near, c * SOA_CHUNK, near_count[c], gear, wv, size, X[0])
+        else:
+            E.gather_near_block(pairs, near, c * SOA_CHUNK, near_count[c], gear, wv, box, size, cand[0], X[0],
+                                branchy)
 
 
 @njit
@@ -207,6 +221,16 @@ def main():
         t_pairs = dict(rows)["pairs"]
         m = E.gather_pair_block(b.pairs, 0, min(SOA_CHUNK, npairs), *state, st.size, b.cand[0], b.pX[0])
         ns = timed(_hot_kernel, m, b.pX[0], st.prm[K.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
+        if hasattr(E, "update_near"):   # the step's path since 2026-12-24: through the near list
+            near, near_count = st.near_list()[:2]
+            t_near = timed(E.pairs_scatter_near, b.pairs, near, near_count, npairs, *state, st.size, st.prm,
+                           b.cand, b.pX, b.pR, f, b.hist, reps=reps)
+            t_ng = timed(_near_gather, b.pairs, near, near_count, npairs, *state, st.size, b.cand, b.pX,
+                         reps=reps)
+            nn = int(near_count.sum())
+            rows.insert(3, ("pairs through the near list", t_near))
+            extra.append(f"the step's pairs = near-list test and gather {t_ng:.1f} µs ({nn} near pairs, "
+                         f"{t_ng * 1e3 / max(nn, 1):.1f} ns each) + SIMD kernel and sums {t_near - t_ng:.1f} µs")
         extra.append(f"pairs = box test and gather {t_gather:.1f} µs ({t_gather * 1e3 / npairs:.1f} ns per listed "
                      f"pair) + SIMD kernel and sums {t_pairs - t_gather:.1f} µs; the kernel takes {ns:.1f} ns per "
                      f"box-passing pair")

@@ -595,9 +595,10 @@ def _octagons(gear, verts, h):
 def test_near_list_holds_every_pair_that_can_meet_until_it_is_made_anew(seed):
     """The near list's promise, on random triangles and every pair: made at one state with margin
     m, it holds every pair whose octagons meet at any state where near_moved stays below
-    NEAR_SLACK·m, whether the bodies moved by translation, by rotation (up to the bound's rb·|Δφ|
-    share) or both; and near_moved is that bound. A list made with gap m instead of 2m, or a
-    bound without the rotation's share, misses pairs here."""
+    NEAR_SLACK·2m, whether the bodies moved by translation, by rotation (up to the bound's rb·|Δφ|
+    share) or both, all alike or one of them three times as far; and near_moved is that bound, the
+    sum of the two largest shifts. A list made with gap m instead of 2m, or a bound without the
+    rotation's share, misses pairs here."""
     rng = np.random.default_rng(seed)
     n, m = 400, 0.01
     gear, verts, rb = _bodies(rng, n)
@@ -618,16 +619,24 @@ def test_near_list_holds_every_pair_that_can_meet_until_it_is_made_anew(seed):
     assert np.any((gap > m) & (gap <= 2.0 * m))
     missed = 0
     for share in (0.0, 0.5, 1.0):                         # the bound's part that is rotation
-        for _ in range(5):
+        for trial in range(8):
             moved = gear.copy()
             step = rng.normal(size=(n, 3))
             step[:, :2] *= (1.0 - share)
             step[:, 2] *= share
-            bound = np.abs(step[:, 0]) + np.abs(step[:, 1]) + E.NEAR_ROT * rb * np.abs(step[:, 2])
-            step *= (0.989 * m / bound)[:, None]       # every body just inside the bound
+            shift = np.abs(step[:, 0]) + np.abs(step[:, 1]) + E.NEAR_ROT * rb * np.abs(step[:, 2])
+            # every body just inside the bound, or one body moving 3 times as far as the others
+            # (the bound is the sum of the two largest shifts, not twice the largest)
+            target = np.full(n, 0.989 * m)
+            if trial % 2:
+                target[:] = 0.4945 * m
+                target[rng.integers(n)] = 3.0 * 0.4945 * m
+            step *= (target / shift)[:, None]
             moved[0] += step
             got = E.near_moved(moved, np.ascontiguousarray(gear[0]), rb)
-            assert 0.98 * m < got < E.NEAR_SLACK * m
+            top2 = np.sort(np.abs(step[:, 0]) + np.abs(step[:, 1]) + E.NEAR_ROT * rb * np.abs(step[:, 2]))[-2:]
+            assert got == pytest.approx(top2.sum(), rel=1e-12)
+            assert 1.96 * m < got < E.NEAR_SLACK * 2.0 * m
             wv2, box2 = _octagons(moved, verts, h)
             meet = ~(np.array([E.boxes_apart(box2, a, b) or E.diagonals_apart(box2, a, b) for a, b in pairs]))
             assert meet.sum() > 50
@@ -786,3 +795,125 @@ def test_frames_write_the_octagon_the_tests_assume(settled_sim):
     wv, box = np.zeros_like(st.wv), np.zeros_like(st.box)
     E.frames(st.gear, st.verts, wv, box, st.mass, st.prm, np.zeros_like(st.force_buf), st.trig.copy())
     assert np.array_equal(box[:, 2:], _extents(wv, st.prm[K.P_DOP])[:, 2:])
+
+
+# ---------------------------------------------------------------- 2026-12-25: gather all, then cut
+
+@pytest.mark.parametrize("h_case", ["dop", "wide"])
+@pytest.mark.parametrize("seed", range(3))
+def test_octagons_apart_xy_is_the_octagon_test_on_box(seed, h_case):
+    """octagon.octagons_apart_xy on a pair's vertices gives, pair for pair, the outcome of
+    boxes_apart | diagonals_apart on the box frames writes (here _extents, the same operations),
+    with the default half margin and with a wide one (h = 0.02 cm, so that a term without its h
+    or with its sides swapped changes outcomes)."""
+    from drumsim.models.squares.octagon import octagons_apart_xy
+
+    rng = np.random.default_rng(40 + seed)
+    pairs, gear, wv, box, size = _random_state(rng, n=300, npairs=4000)
+    h = E.dop_half_margin(wv - wv.mean(axis=1, keepdims=True)) if h_case == "dop" else 0.02
+    box = _extents(wv, h)
+    want = np.array([E.boxes_apart(box, a, b) or E.diagonals_apart(box, a, b) for a, b in pairs])
+    got = np.array([octagons_apart_xy(*wv[a].ravel(), *wv[b].ravel(), h) for a, b in pairs])
+    assert np.array_equal(got, want)
+    # both outcomes, and pairs whose boxes meet but whose diagonals do not
+    diag_only = np.array([not E.boxes_apart(box, a, b) and E.diagonals_apart(box, a, b) for a, b in pairs])
+    assert 0 < want.sum() < len(pairs) and diag_only.sum() > 10
+
+
+def _block_of(rng, m=SOA_CHUNK):
+    """A pair block (X [23·SOA_STRIDE]: the paper's 17 rows, motion and history rows) of m random
+    pairs of random CCW triangles, about half of whose octagons meet, and the pairs' vertices."""
+    from drumsim.models.squares.friction import FX_ROWS
+
+    pairs, gear, wv, box, size = _random_state(rng, n=200, npairs=m)
+    X = np.zeros(FX_ROWS * SOA_STRIDE)
+    rows = X.reshape(FX_ROWS, SOA_STRIDE)
+    a, b = pairs[:, 0], pairs[:, 1]
+    rows[0:6, :m] = wv[a].reshape(m, 6).T
+    rows[6:12, :m] = wv[b].reshape(m, 6).T
+    rows[12:14, :m] = wv[a].mean(axis=1).T
+    rows[14:16, :m] = wv[b].mean(axis=1).T
+    rows[16, :m] = np.minimum(size[a], size[b])
+    rows[17:23, :m] = rng.normal(size=(6, m)) * np.array([[3.0], [2.0], [5.0], [4.0], [1e-4], [1e-4]])
+    return X, wv[a], wv[b]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_cut_kernels_are_the_kernels_where_octagons_meet_and_plus_zero_elsewhere(seed):
+    """contact_forces_cut_soa and frictional_forces_cut_soa (the step's kernels over a near-list
+    block): where the pair's octagons meet, rows fbx, fby, ta, tb (and the new history) are the
+    bits of contact_forces_soa / frictional_forces_soa; where they do not, +0.0 (not −0.0), and
+    the uncut kernels give 0 there too. Some pairs of each kind overlap or are cut."""
+    from drumsim.models.squares.contact import contact_forces_cut_soa
+    from drumsim.models.squares.friction import FOUT_ROWS, frictional_forces_cut_soa, frictional_forces_soa
+    from drumsim.models.squares.octagon import octagons_apart_xy
+
+    rng = np.random.default_rng(70 + seed)
+    m = SOA_CHUNK
+    X, va, vb = _block_of(rng, m)
+    h = 1e-3
+    cut = np.array([octagons_apart_xy(*va[i].ravel(), *vb[i].ravel(), h) for i in range(m)])
+    assert 50 < cut.sum() < m - 50
+    law = (2e7, 500.0, 0.5, 5e5, 5.0, 6.4e-6)
+    for name, full, part, nrows, rows in (
+            ("paper", lambda R: contact_forces_soa(m, X, 2e7, R), lambda R: contact_forces_cut_soa(m, X, 2e7, h, R),
+             OUT_ROWS, (0, 1, 2, 3)),
+            ("frictional", lambda R: frictional_forces_soa(m, X, *law, R),
+             lambda R: frictional_forces_cut_soa(m, X, *law, h, R), FOUT_ROWS, (0, 1, 2, 3, 7, 8))):
+        R1 = np.full(nrows * SOA_STRIDE, np.nan)
+        R2 = np.full(nrows * SOA_STRIDE, np.nan)
+        full(R1)
+        part(R2)
+        r1 = R1.reshape(nrows, SOA_STRIDE)[:, :m]
+        r2 = R2.reshape(nrows, SOA_STRIDE)[:, :m]
+        assert (r1[4, ~cut] > 0).sum() > 20, name               # pairs that overlap are kept
+        for r in rows:
+            assert r1[r, ~cut].tobytes() == r2[r, ~cut].tobytes(), (name, r)
+            assert np.all(r2[r, cut] == 0.0) and not np.any(np.signbit(r2[r, cut])), (name, r)
+            assert np.all(r1[r, cut] == 0.0), (name, r)
+
+
+def test_near_scatter_is_the_pair_by_pair_sum():
+    """engine._near_scatter (a run of equal first bodies summed in registers) adds, bit for bit,
+    what adding pair by pair into force does, on a list sorted by its first body with runs of
+    every length and on an unsorted one, from forces that are not zero."""
+    from numba import njit
+
+    @njit
+    def scatter(near, lo, n, R, force):
+        E._near_scatter(near, lo, n, R, force)
+
+    @njit
+    def pair_by_pair(near, lo, n, R, force):
+        C = SOA_STRIDE
+        for i in range(n):
+            a = near[lo + i, 1]
+            b = near[lo + i, 2]
+            force[a, 0] -= R[i]
+            force[a, 1] -= R[C + i]
+            force[a, 2] += R[2 * C + i]
+            force[b, 0] += R[i]
+            force[b, 1] += R[C + i]
+            force[b, 2] += R[3 * C + i]
+
+    rng = np.random.default_rng(9)
+    n_bodies, n = 60, 400
+    i, j = np.triu_indices(n_bodies, 1)
+    pick = np.sort(rng.choice(len(i), n, replace=False))
+    for order in ("sorted", "shuffled"):
+        ab = np.stack([i[pick], j[pick]], axis=1)
+        if order == "shuffled":
+            ab = ab[rng.permutation(n)]
+            ab[::3] = ab[::3, ::-1]
+        near = np.zeros((n + 7, 3), dtype=np.int64)
+        near[7:, 1:] = ab
+        R = rng.normal(size=4 * SOA_STRIDE) * 10.0 ** rng.integers(-8, 3, 4 * SOA_STRIDE)
+        f0 = rng.normal(size=(n_bodies, 3))
+        f1, f2 = f0.copy(), f0.copy()
+        scatter(near, 7, n, R, f1)
+        pair_by_pair(near, 7, n, R, f2)
+        assert f1.tobytes() == f2.tobytes(), order
+        assert not np.array_equal(f1, f0)
+    f3 = f0.copy()
+    scatter(near, 7, 0, R, f3)                              # an empty chunk changes nothing
+    assert f3.tobytes() == f0.tobytes()

@@ -15,6 +15,7 @@ from numba import njit
 
 from ...geometry import tri_overlap_xy
 from ..common.constants import PAIR_OUT_COLS
+from .octagon import octagons_apart_xy
 
 
 # Structure-of-arrays pair blocks (contact_forces_soa): up to SOA_CHUNK columns, rows of X and out
@@ -89,6 +90,28 @@ def contact_forces_soa(m, X, Y, out):
         out[4 * C + i] = q
         out[5 * C + i] = depth
         out[6 * C + i] = fb
+
+
+@njit(cache=True, error_model="numpy")
+def contact_forces_cut_soa(m, X, Y, h, out):
+    """The step's contact_forces_soa over a near-list block (engine.gather_near_all), which holds
+    pairs whose bounding octagons may not meet: rows fbx, fby, ta, tb of out only, each set to +0.0
+    where octagons_apart_xy (h = prm[P_DOP], cm) says the octagons do not meet. The force there is
+    zero anyway (engine.dop_half_margin); the cut makes it +0.0, which added to or taken from a
+    force sum leaves it as it is, so the sums are the bits of a block that leaves those pairs out."""
+    C = SOA_STRIDE
+    for i in range(m):
+        a0x, a0y, a1x, a1y, a2x, a2y = X[i], X[C + i], X[2 * C + i], X[3 * C + i], X[4 * C + i], X[5 * C + i]
+        b0x, b0y, b1x, b1y = X[6 * C + i], X[7 * C + i], X[8 * C + i], X[9 * C + i]
+        b2x, b2y = X[10 * C + i], X[11 * C + i]
+        fbx, fby, ta, tb, q, depth, fb = contact_force_xy(
+            a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y,
+            X[12 * C + i], X[13 * C + i], X[14 * C + i], X[15 * C + i], Y, X[16 * C + i])
+        cut = octagons_apart_xy(a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y, h)
+        out[i] = 0.0 if cut else fbx
+        out[C + i] = 0.0 if cut else fby
+        out[2 * C + i] = 0.0 if cut else ta
+        out[3 * C + i] = 0.0 if cut else tb
 
 
 @njit(cache=True)

@@ -57,8 +57,8 @@ from ..common.drive import drive_all
 from ..common.gather import gather_parallel
 from ..common.rebuild import maybe_rebuild, maybe_rebuild_history
 from .beams import LINK_OUT_ROWS, link_forces_soa
-from .contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_soa
-from .friction import frictional_forces_soa
+from .contact import OUT_ROWS, SOA_CHUNK, SOA_STRIDE, contact_forces_cut_soa, contact_forces_soa
+from .friction import frictional_forces_cut_soa, frictional_forces_soa
 
 # the parallel step's force lanes (advance_parallel), each with its own buffer and scratch slot:
 # the sums depend on this number, not on the thread count
@@ -85,18 +85,22 @@ BOX_COLS = 10
 # can still count two triangles as touching along a shared edge line (geometry.tri_overlap_xy), so
 # every pair stopped is one the kernel gives exactly zero (tests/test_speed_paths.py)
 DOP_MARGIN = 1e-7
-# The near list (near, near_count; docs/PERFORMANCE.md, 2026-12-24): the listed pairs whose
-# octagons are at most 2·m apart, m = prm[P_NEAR] = NEAR_MARGIN × grains.size_min. It is made from
-# the pair list when that is rebuilt, at the start of every advance call, and when a body's
-# octagon may have moved by m since (near_moved); until then no pair outside it can pass the
-# octagon test, so the step tests and gathers from it alone (a third of the listed pairs) and
-# gets the blocks of the whole list, bit for bit. Larger m: a longer list, made less often.
-NEAR_MARGIN = 0.05
+# The near list (near, near_count; docs/PERFORMANCE.md, 2026-12-24 and 2026-12-25): the listed
+# pairs whose octagons are at most 2·m apart, m = prm[P_NEAR] = NEAR_MARGIN × grains.size_min. It
+# is made from the pair list when that is rebuilt, at the start of every advance call, and when
+# two bodies' octagons may have come 2m closer since (near_moved: the two largest shifts); until
+# then no pair outside it can meet, so the step gathers it alone (a third of the listed pairs),
+# computes every pair of it and cuts those whose octagons do not meet (contact_forces_cut_soa):
+# the forces of the whole list's blocks, bit for bit. Larger m: a longer list, made less often;
+# 0.015 (m = 0.0015 cm at the default grains) was 2–10 % faster per step than 0.05 on the paper
+# protocol's states at Ω = 0.1 and 1.3 s⁻¹ (docs/PERFORMANCE.md, 2026-12-25), where the list is
+# made every ~100 and ~3 steps.
+NEAR_MARGIN = 0.015
 # a body's octagon moves by at most |Δx| + |Δy| + NEAR_ROT·rb·|Δφ| along x, y, x + y and x − y: a
 # vertex at distance ≤ rb from the centroid turns through a chord ≤ rb·|Δφ|, which changes x + y
 # or x − y by at most √2 times its length
 NEAR_ROT = 1.5
-# the list is made anew once that bound reaches this fraction of m: the rest covers the round-off
+# the list is made anew once that bound reaches this fraction of 2m: the rest covers the round-off
 # of the octagons' extents (~1e-16 of the coordinates) with room to spare
 NEAR_SLACK = 0.99
 
@@ -192,21 +196,22 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
 def frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref, rb):
     """``frames``, and in the same pass over the bodies the two lists' motion checks: returns
     (the largest squared displacement since the pair list's build, nl_ref [N, 2], cm², as
-    rebuild._moved computes it; the largest near_moved bound since the near list's, near_ref [N, 3],
-    cm). The serial step's: one pass over the bodies instead of three."""
+    rebuild._moved computes it; near_moved's bound since the near list's, near_ref [N, 3], cm).
+    The serial step's: one pass over the bodies instead of three."""
     body_trig(gear, trig[0], trig[1])
     d2max = 0.0
-    dmax = 0.0
+    d1 = 0.0
+    d2 = 0.0
     for i in range(gear.shape[1]):
         _frame(i, gear, verts, wv, box, mass, prm, force, trig)
         dx = gear[0, i, 0] - nl_ref[i, 0]
         dy = gear[0, i, 1] - nl_ref[i, 1]
-        d2 = dx * dx + dy * dy
-        d2max = d2 if d2 > d2max else d2max
-        d = (abs(gear[0, i, 0] - near_ref[i, 0]) + abs(gear[0, i, 1] - near_ref[i, 1])
-             + NEAR_ROT * rb[i] * abs(gear[0, i, 2] - near_ref[i, 2]))
-        dmax = d if d > dmax else dmax
-    return d2max, dmax
+        r2 = dx * dx + dy * dy
+        d2max = r2 if r2 > d2max else d2max
+        d = _near_shift(gear, near_ref, rb, i)
+        d2 = max(d2, min(d, d1))
+        d1 = max(d1, d)
+    return d2max, d1 + d2
 
 
 @njit(cache=True, inline="always")
@@ -313,17 +318,27 @@ def octagons_apart_by(box, a, b, gap):
             | (box[a, 8] - box[b, 9] > gap) | (box[b, 8] - box[a, 9] > gap))
 
 
+@njit(cache=True, inline="always")
+def _near_shift(gear, near_ref, rb, i):
+    """How far (cm) body i's octagon can have moved along x, y, x + y or x − y since near_ref
+    [N, 3] (x, y, φ at the near list's making): |Δx| + |Δy| + NEAR_ROT·rb·|Δφ|."""
+    return (abs(gear[0, i, 0] - near_ref[i, 0]) + abs(gear[0, i, 1] - near_ref[i, 1])
+            + NEAR_ROT * rb[i] * abs(gear[0, i, 2] - near_ref[i, 2]))
+
+
 @njit(cache=True, error_model="numpy")
 def near_moved(gear, near_ref, rb):
-    """The largest distance (cm), over bodies, that a body's octagon can have moved along x, y,
-    x + y or x − y since near_ref [N, 3] (x, y, φ at the near list's making): |Δx| + |Δy| +
-    NEAR_ROT·rb·|Δφ|. No early exit, so that the loop vectorises."""
-    dmax = 0.0
+    """The bound (cm) on how much closer any two bodies' octagons can have come along x, y, x + y
+    or x − y since near_ref [N, 3]: the sum of the two largest _near_shift over the bodies (a pair
+    closes by at most the shifts of its two bodies). No early exit and no branch, so that the loop
+    vectorises."""
+    d1 = 0.0
+    d2 = 0.0
     for i in range(gear.shape[1]):
-        d = (abs(gear[0, i, 0] - near_ref[i, 0]) + abs(gear[0, i, 1] - near_ref[i, 1])
-             + NEAR_ROT * rb[i] * abs(gear[0, i, 2] - near_ref[i, 2]))
-        dmax = d if d > dmax else dmax
-    return dmax
+        d = _near_shift(gear, near_ref, rb, i)
+        d2 = max(d2, min(d, d1))
+        d1 = max(d1, d)
+    return d1 + d2
 
 
 @njit(cache=True)
@@ -363,10 +378,10 @@ def update_near(gear, pairs, npairs, box, prm, near, near_count, near_ref, near_
                 zero_hist):
     """Make the near list anew (build_near, gap 2·prm[P_NEAR]) when ``stale`` (the pair list was
     just rebuilt, or the advance call is new) or when ``moved``, near_moved's bound at this state
-    (cm), reaches NEAR_SLACK·prm[P_NEAR]; near_ref [N, 3] takes the positions it was made at.
+    (cm), reaches NEAR_SLACK·2·prm[P_NEAR]; near_ref [N, 3] takes the positions it was made at.
     near_int [2]: lists made, and the pairs in the latest (statistics)."""
     m = prm[P_NEAR]
-    if not stale and moved < NEAR_SLACK * m:
+    if not stale and moved < NEAR_SLACK * 2.0 * m:
         return
     build_near(pairs, npairs, box, 2.0 * m, near, near_count, hist, zero_hist)
     for i in range(gear.shape[1]):
@@ -381,32 +396,51 @@ def update_near(gear, pairs, npairs, box, prm, near, near_count, near_ref, near_
 
 
 @njit(cache=True)
-def gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X, branchy):
-    """``gather_pair_block`` over the near rows near[lo:lo+n] (one chunk of the near list): the
-    pairs among them whose octagons meet (boxes_apart, diagonals_apart) into cand[0:m] and columns
-    0..m−1 of X, in list order. Returns m. ``branchy``: the test as a branch, which the predictor
-    learns while the list is short (PREDICTABLE_PAIRS); else a branch-free compaction of the
-    passing rows first and the gather second. The same block either way."""
-    m = 0
-    if branchy:
-        for i in range(lo, lo + n):
-            a = near[i, 1]
-            b = near[i, 2]
-            if boxes_apart(box, a, b) or diagonals_apart(box, a, b):
-                continue
-            cand[m] = near[i, 0]
-            _gather_column(X, m, a, b, gear, wv, size)
-            m += 1
-        return m
-    for i in range(lo, lo + n):
-        miss = boxes_apart(box, near[i, 1], near[i, 2]) | diagonals_apart(box, near[i, 1], near[i, 2])
-        cand[m] = i
-        m += 0 if miss else 1
-    for j in range(m):
-        i = cand[j]
-        _gather_column(X, j, near[i, 1], near[i, 2], gear, wv, size)
-        cand[j] = near[i, 0]
-    return m
+def gather_near_all(near, lo, n, gear, wv, size, X):
+    """Columns 0..n−1 of X [17·SOA_STRIDE] from the near rows near[lo:lo+n] (one chunk of the
+    near list), every row, in list order: no pair test, so the loop has no data-dependent branch
+    and its loads run ahead (contact_forces_cut_soa then zeroes the columns the test would have
+    left out)."""
+    for i in range(n):
+        _gather_column(X, i, near[lo + i, 1], near[lo + i, 2], gear, wv, size)
+
+
+@njit(cache=True, inline="always")
+def _near_scatter(near, lo, n, R, force):
+    """Add the forces of a near chunk's block (R rows 0–3, columns 0..n−1 = near rows lo..lo+n−1)
+    into force [N, 3], in list order. Over a run of consecutive pairs with the same first body a
+    (the list is sorted by a: neighbors.build_pairs) only the sums on a are kept in registers and
+    stored at the run's end: no pair of the run has b = a, so these are the same operations in
+    the same order as adding into force[a] pair by pair, without the store and reload between."""
+    C = SOA_STRIDE
+    if n == 0:
+        return
+    cur = near[lo, 1]
+    sx = force[cur, 0]
+    sy = force[cur, 1]
+    sz = force[cur, 2]
+    for i in range(n):
+        a = near[lo + i, 1]
+        b = near[lo + i, 2]
+        if a != cur:
+            force[cur, 0] = sx
+            force[cur, 1] = sy
+            force[cur, 2] = sz
+            cur = a
+            sx = force[a, 0]
+            sy = force[a, 1]
+            sz = force[a, 2]
+        fbx = R[i]
+        fby = R[C + i]
+        sx -= fbx
+        sy -= fby
+        sz += R[2 * C + i]
+        force[b, 0] += fbx
+        force[b, 1] += fby
+        force[b, 2] += R[3 * C + i]
+    force[cur, 0] = sx
+    force[cur, 1] = sy
+    force[cur, 2] = sz
 
 
 @njit(cache=True, inline="always")
@@ -452,23 +486,36 @@ def _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist):
 
 
 @njit(cache=True, inline="always")
-def _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand, X, R, force, hist, paper,
-                branchy):
-    """Chunk c of the listed pairs through the near list: gather its near pairs whose octagons
-    meet, compute and add their forces (and under the frictional law write their history, 0 for
-    its near pairs that do not touch: the ones outside the near list were zeroed when it was
-    made). The same block, forces and history as _pair_chunk / _pair_chunk_frictional of chunk c."""
+def _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, X, R, force, hist, paper):
+    """Chunk c of the listed pairs through the near list: gather all its near pairs, compute their
+    forces on SIMD lanes, cut the ones whose octagons do not meet (contact_forces_cut_soa), add them
+    (and under the frictional law write their history: 0 for the cut ones; the pairs outside the
+    near list were zeroed when it was made). The same forces and history, bit for bit, as
+    _pair_chunk / _pair_chunk_frictional of chunk c, which test before they gather."""
     lo = c * SOA_CHUNK
     n = near_count[c]
-    m = gather_near_block(pairs, near, lo, n, gear, wv, box, size, cand, X, branchy)
+    gather_near_all(near, lo, n, gear, wv, size, X)
     if paper:
-        _block_forces(pairs, m, prm[P_Y], cand, X, R, force)
+        contact_forces_cut_soa(n, X, prm[P_Y], prm[P_DOP], R)
     else:
-        _gather_motion(X, m, pairs, cand, gear, inv_dt, hist)
-        for i in range(lo, lo + n):
-            hist[near[i, 0], 0] = 0.0
-            hist[near[i, 0], 1] = 0.0
-        _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist)
+        C = SOA_STRIDE
+        for i in range(n):
+            a = near[lo + i, 1]
+            b = near[lo + i, 2]
+            k = near[lo + i, 0]
+            X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
+            X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
+            X[19 * C + i] = gear[1, a, 2] * inv_dt
+            X[20 * C + i] = gear[1, b, 2] * inv_dt
+            X[21 * C + i] = hist[k, 0]
+            X[22 * C + i] = hist[k, 1]
+        frictional_forces_cut_soa(n, X, prm[P_Y], prm[P_CDAMP], prm[P_MU], prm[P_KT], prm[P_GT], prm[P_DT],
+                                  prm[P_DOP], R)
+        for i in range(n):
+            k = near[lo + i, 0]
+            hist[k, 0] = R[7 * C + i]
+            hist[k, 1] = R[8 * C + i]
+    _near_scatter(near, lo, n, R, force)
 
 
 @njit(cache=True)
@@ -479,10 +526,8 @@ def pairs_scatter_near(pairs, near, near_count, npairs, gear, wv, box, size, prm
     whole list (and, frictional, the step before the near list: tests/test_speed_paths.py)."""
     paper = prm[P_LAW] == CONTACT_PAPER
     inv_dt = 1.0 / prm[P_DT]
-    branchy = npairs <= PREDICTABLE_PAIRS
     for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
-        _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand[0], X[0], R[0], force,
-                    hist, paper, branchy)
+        _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, X[0], R[0], force, hist, paper)
 
 
 @njit(cache=True, inline="always")
@@ -657,7 +702,6 @@ def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, 
     nchunks = (npairs + SOA_CHUNK - 1) // SOA_CHUNK
     nblocks = (link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK
     paper = prm[P_LAW] == CONTACT_PAPER
-    branchy = npairs <= PREDICTABLE_PAIRS
     for lane in prange(LANES):
         f = lane_force[lane]
         for i in range(f.shape[0]):
@@ -665,8 +709,7 @@ def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, 
             f[i, 1] = 0.0
             f[i, 2] = 0.0
         for c in range(lane, nchunks, LANES):
-            _near_chunk(pairs, near, near_count, c, gear, wv, box, size, prm, inv_dt, cand[lane], pX[lane],
-                        pR[lane], f, hist, paper, branchy)
+            _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, pX[lane], pR[lane], f, hist, paper)
         for c in range(lane, nblocks, LANES):
             _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
 

@@ -27,6 +27,7 @@ from numba import njit
 
 from ...geometry import tri_overlap_xy
 from .contact import OUT_ROWS, SOA_STRIDE, X_ROWS
+from .octagon import octagons_apart_xy
 
 # the frictional block's extra input rows after the paper's X_ROWS: the relative velocity of the
 # centroids (v_b − v_a), the spins ω_a, ω_b and the stored history (ξx, ξy); extra output rows
@@ -113,3 +114,27 @@ def frictional_forces_soa(m, X, Y, gn, mu, kt, gt, dt, out):
         out[6 * C + i] = fb
         out[7 * C + i] = hx
         out[8 * C + i] = hy
+
+
+@njit(cache=True, error_model="numpy")
+def frictional_forces_cut_soa(m, X, Y, gn, mu, kt, gt, dt, h, out):
+    """The step's frictional_forces_soa over a near-list block (contact.contact_forces_cut_soa):
+    rows fbx, fby, ta, tb and the new history (ξx, ξy) of out only, each set to +0.0 where the
+    pair's octagons do not meet (octagons_apart_xy, h = prm[P_DOP]), as for a pair left out."""
+    C = SOA_STRIDE
+    for i in range(m):
+        a0x, a0y, a1x, a1y, a2x, a2y = X[i], X[C + i], X[2 * C + i], X[3 * C + i], X[4 * C + i], X[5 * C + i]
+        b0x, b0y, b1x, b1y = X[6 * C + i], X[7 * C + i], X[8 * C + i], X[9 * C + i]
+        b2x, b2y = X[10 * C + i], X[11 * C + i]
+        fbx, fby, ta, tb, q, depth, fb, hx, hy = frictional_force_xy(
+            a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y,
+            X[12 * C + i], X[13 * C + i], X[14 * C + i], X[15 * C + i],
+            X[17 * C + i], X[18 * C + i], X[19 * C + i], X[20 * C + i], X[21 * C + i], X[22 * C + i],
+            Y, gn, mu, kt, gt, dt, X[16 * C + i])
+        cut = octagons_apart_xy(a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y, h)
+        out[i] = 0.0 if cut else fbx
+        out[C + i] = 0.0 if cut else fby
+        out[2 * C + i] = 0.0 if cut else ta
+        out[3 * C + i] = 0.0 if cut else tb
+        out[7 * C + i] = 0.0 if cut else hx
+        out[8 * C + i] = 0.0 if cut else hy
