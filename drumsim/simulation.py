@@ -19,7 +19,7 @@ from . import models
 from .models.base import drive_ring
 from .config import Config, load_config
 from .errors import BlowUp, InputError
-from .observables import OUT_SIZE, measure, values_from_out
+from .observables import OUT_SIZE, grain_scan, measure, values_from_out
 from .schedule import build_schedule, segment_at, total_steps
 from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, checked_stability_report, resolve
 
@@ -379,14 +379,13 @@ class Simulation:
     def health(self) -> str | None:
         """Why the current state is not a physical one (NaN, a grain outside the drum, a grain
         faster than SPEED_LIMIT_FACTOR × the fastest flow the drum can drive), or None."""
-        if not np.all(np.isfinite(self.gear[:2])):
+        finite, rmax, speed = grain_scan(self.gear, self.grain, self.stepper.mass)
+        if not finite:
             return "NaN or infinity in the state"
-        sel = self.grain >= 0
-        r = np.hypot(self.gear[0, sel, 0], self.gear[0, sel, 1])
         R = self.scenario.drum_radius
-        if r.size and r.max() > R:
-            return f"a grain left the drum (distance {r.max():.3f} cm > radius {R:g} cm)"
-        v = self.max_grain_speed()
+        if rmax > R:
+            return f"a grain left the drum (distance {rmax:.3f} cm > radius {R:g} cm)"
+        v = speed / self.dt
         if v > self.speed_limit:
             return f"a grain moves at {v:.3g} cm/s (> {self.speed_limit:.3g} cm/s: the state has blown up)"
         return None

@@ -917,3 +917,44 @@ def test_near_scatter_is_the_pair_by_pair_sum():
     f3 = f0.copy()
     scatter(near, 7, 0, R, f3)                              # an empty chunk changes nothing
     assert f3.tobytes() == f0.tobytes()
+
+
+def _health_before(gear, grain, mass):
+    """Simulation.health's checks as numpy formulas (before 2026-12-25): finite, the largest
+    distance of a grain body from the centre, the largest grain centre-of-mass speed (cm per δt)."""
+    sel = grain >= 0
+    r = np.hypot(gear[0, sel, 0], gear[0, sel, 1])
+    m = mass[sel]
+    gm = np.bincount(grain[sel], weights=m)
+    vx = np.bincount(grain[sel], weights=m * gear[1, sel, 0]) / gm
+    vy = np.bincount(grain[sel], weights=m * gear[1, sel, 1]) / gm
+    return bool(np.all(np.isfinite(gear[:2]))), float(r.max()), float(np.sqrt(vx * vx + vy * vy).max())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_grain_scan_is_the_health_checks(seed):
+    """observables.grain_scan (one pass for Simulation.health and max_grain_speed) gives the numpy
+    formulas' values bit for bit on random states of 4-body grains and wall bodies (grain −1), and
+    flags NaN and ±inf in positions and velocities (gear[0:2]) but not in higher derivatives."""
+    from drumsim.observables import grain_scan
+
+    rng = np.random.default_rng(seed)
+    n = 403
+    grain = np.repeat(np.arange(90), 4)
+    grain = np.concatenate([grain, -np.ones(n - len(grain), dtype=np.int64)])
+    rng.shuffle(grain[:360])
+    mass = rng.uniform(0.01, 0.05, n)
+    gear = rng.normal(size=(6, n, 3)) * np.array([1.0, 1e-4, 1e-8, 0, 0, 0])[:, None, None]
+    gear[0, grain < 0, :2] *= 5.0                      # the wall, farther out than any grain
+    got = grain_scan(gear, grain, mass)
+    want = _health_before(gear, grain, mass)
+    assert got[0] is True and want[0]
+    assert got[1] == want[1] and got[2] == want[2] and got[2] > 0
+    for d, c, bad in ((0, 0, np.nan), (0, 2, np.inf), (1, 1, -np.inf), (1, 2, np.nan)):
+        g = gear.copy()
+        g[d, 17, c] = bad
+        assert grain_scan(g, grain, mass)[0] is False
+    g = gear.copy()
+    g[3, 17, 0] = np.nan                                # not a position or a velocity
+    assert grain_scan(g, grain, mass)[0] is True
+    assert grain_scan(gear, -np.ones(n, dtype=np.int64), mass)[1:] == (0.0, 0.0)

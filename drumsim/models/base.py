@@ -301,13 +301,9 @@ class Stepper:
 
     def max_grain_speed(self) -> float:
         """Largest speed of a grain's centre of mass (cm/s) at the current state."""
-        g = self.grain
-        sel = g >= 0
-        m = self.mass[sel]
-        gm = np.bincount(g[sel], weights=m)
-        vx = np.bincount(g[sel], weights=m * self.gear[1, sel, 0]) / gm
-        vy = np.bincount(g[sel], weights=m * self.gear[1, sel, 1]) / gm
-        return float(np.sqrt(vx * vx + vy * vy).max()) / self.dt if gm.size else 0.0
+        from ..observables import grain_scan
+
+        return grain_scan(self.gear, self.grain, self.mass)[2] / self.dt
 
     # ---------------------------------------------------------------- checkpoints
     def checkpoint_expect(self) -> dict:

@@ -92,10 +92,11 @@ DOP_MARGIN = 1e-7
 # then no pair outside it can meet, so the step gathers it alone (a third of the listed pairs),
 # computes every pair of it and cuts those whose octagons do not meet (contact_forces_cut_soa):
 # the forces of the whole list's blocks, bit for bit. Larger m: a longer list, made less often;
-# 0.015 (m = 0.0015 cm at the default grains) was 2–10 % faster per step than 0.05 on the paper
-# protocol's states at Ω = 0.1 and 1.3 s⁻¹ (docs/PERFORMANCE.md, 2026-12-25), where the list is
-# made every ~100 and ~3 steps.
-NEAR_MARGIN = 0.015
+# 0.02 (m = 0.002 cm at the default grains) was 1–9 % faster per step than 0.05 on the paper
+# protocol's states at Ω = 0.1 and 1.3 s⁻¹, never slower, where the list is made every ~140 and
+# ~4 steps; 0.015 and 0.01 gained more at 0.1 s⁻¹ and nothing at 1.3 (scripts/near_margin.py,
+# docs/PERFORMANCE.md, 2026-12-25).
+NEAR_MARGIN = 0.02
 # a body's octagon moves by at most |Δx| + |Δy| + NEAR_ROT·rb·|Δφ| along x, y, x + y and x − y: a
 # vertex at distance ≤ rb from the centroid turns through a chord ≤ rb·|Δφ|, which changes x + y
 # or x − y by at most √2 times its length
