@@ -135,7 +135,7 @@ def grain_scan(gear, grain, mass):
     gear[0:2] finite, the largest distance of a grain body (grain [N] ≥ 0) from the drum's centre
     (cm, 0 without grains), the largest speed of a grain's centre of mass in cm per δt (the
     mass-weighted mean of gear[1] over its bodies, mass [N] in g; × 1/δt is cm/s)). The sums run
-    in body order, as numpy.bincount's do."""
+    in body order, as numpy.bincount's do; a NaN distance or speed is the maximum, as in numpy."""
     n = gear.shape[1]
     finite = True
     ng = 0
@@ -153,7 +153,8 @@ def grain_scan(gear, grain, mass):
         g = grain[i]
         if g < 0:
             continue
-        rmax = max(rmax, math.hypot(gear[0, i, 0], gear[0, i, 1]))
+        r = math.hypot(gear[0, i, 0], gear[0, i, 1])
+        rmax = r if (r > rmax) | (r != r) else rmax    # a NaN stays the maximum, as numpy's max
         gm[g] += mass[i]
         px[g] += mass[i] * gear[1, i, 0]
         py[g] += mass[i] * gear[1, i, 1]
@@ -161,7 +162,8 @@ def grain_scan(gear, grain, mass):
     for g in range(ng):
         vx = px[g] / gm[g]
         vy = py[g] / gm[g]
-        vmax = max(vmax, math.sqrt(vx * vx + vy * vy))
+        v = math.sqrt(vx * vx + vy * vy)
+        vmax = v if (v > vmax) | (v != v) else vmax
     return finite, rmax, vmax
 
 

@@ -190,9 +190,12 @@ def profile(name, reps):
         parallel["frames"] = timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass,
                                    st.prm, f, st.trig.copy(), reps=reps)
         near = st.near_list()
+        near_args = (*near, npairs, st.gear, st.wv, st.box, st.size, st.prm)
+        if not hasattr(E, "gather_near_all"):   # before 2026-12-25 the lanes also took pairs and cand
+            near_args = (b.pairs, *near_args, b.cand)
         lanes["force lanes (pairs, links)"] = timed(
-            E.forces_lanes_parallel, b.pairs, *near, npairs, st.gear, st.wv, st.box, st.size, st.prm, b.cand,
-            b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist, reps=reps)
+            E.forces_lanes_parallel, *near_args, b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR,
+            st.lane_force, b.hist, reps=reps)
         parallel["sum lanes, correct, predict"] = timed_from(E.reduce_correct_parallel, f, st.lane_force, g, _im3(st),
                                                              half_dt2, st.coef, True, state=g, reps=reps)
     else:

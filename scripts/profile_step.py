@@ -101,13 +101,12 @@ def _gather_with(branchy, pairs, npairs, gear, wv, box, size, cand, X):
 def _near_gather(pairs, near, near_count, npairs, gear, wv, box, size, cand, X):
     """The near list's gather of every chunk (the first part of pairs_scatter_near; before 2026-12-25
     the octagon test came first, gather_near_block)."""
-    branchy = npairs <= _PREDICTABLE
     for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
         if _NEAR_ALL:
             E.gather_near_all(near, c * SOA_CHUNK, near_count[c], gear, wv, size, X[0])
         else:
             E.gather_near_block(pairs, near, c * SOA_CHUNK, near_count[c], gear, wv, box, size, cand[0], X[0],
-                                branchy)
+                                npairs <= _PREDICTABLE)
 
 
 @njit
@@ -181,6 +180,9 @@ def main():
             ("frames", timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass, st.prm, f,
                              st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
+             timed(E.forces_lanes_parallel, *st.near_list(), npairs, *state, st.size, st.prm, b.pX, b.pR,
+                   st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist,
+                   reps=reps) if _NEAR_ALL else   # since 2026-12-25
              timed(E.forces_lanes_parallel, b.pairs, *st.near_list(), npairs, *state, st.size, st.prm,
                    b.cand, b.pX, b.pR, st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist,
                    reps=reps) if hasattr(E, "update_near") else   # a checkout before the near list
@@ -223,13 +225,18 @@ def main():
         ns = timed(_hot_kernel, m, b.pX[0], st.prm[K.P_Y], b.pR[0], 10, reps=reps) * 1e3 / (10 * m)
         if hasattr(E, "update_near"):   # the step's path since 2026-12-24: through the near list
             near, near_count = st.near_list()[:2]
-            t_near = timed(E.pairs_scatter_near, b.pairs, near, near_count, npairs, *state, st.size, st.prm,
-                           b.cand, b.pX, b.pR, f, b.hist, reps=reps)
+            if _NEAR_ALL:
+                t_near = timed(E.pairs_scatter_near, near, near_count, npairs, st.gear, st.wv, st.size, st.prm,
+                               b.pX, b.pR, f, b.hist, reps=reps)
+            else:                        # 2026-12-24: the near list with the octagon test first
+                t_near = timed(E.pairs_scatter_near, b.pairs, near, near_count, npairs, *state, st.size, st.prm,
+                               b.cand, b.pX, b.pR, f, b.hist, reps=reps)
             t_ng = timed(_near_gather, b.pairs, near, near_count, npairs, *state, st.size, b.cand, b.pX,
                          reps=reps)
             nn = int(near_count.sum())
             rows.insert(3, ("pairs through the near list", t_near))
-            extra.append(f"the step's pairs = near-list test and gather {t_ng:.1f} µs ({nn} near pairs, "
+            what = "gather" if _NEAR_ALL else "test and gather"
+            extra.append(f"the step's pairs = near-list {what} {t_ng:.1f} µs ({nn} near pairs, "
                          f"{t_ng * 1e3 / max(nn, 1):.1f} ns each) + SIMD kernel and sums {t_near - t_ng:.1f} µs")
         extra.append(f"pairs = box test and gather {t_gather:.1f} µs ({t_gather * 1e3 / npairs:.1f} ns per listed "
                      f"pair) + SIMD kernel and sums {t_pairs - t_gather:.1f} µs; the kernel takes {ns:.1f} ns per "

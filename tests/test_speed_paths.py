@@ -51,6 +51,13 @@ def _random_state(rng, n=300, npairs=2000):
     return pairs, gear, wv, box, size
 
 
+def _same_bytes(a, b):
+    """Equal bit for bit: the same shape, dtype and bytes (np.array_equal counts −0.0 and +0.0 as
+    equal, the one difference a cut pair could make)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
 def _near(st):
     """Fresh near-list arrays (near, near_count, near_ref, near_int) for the stepper st's drivers."""
     return (np.zeros_like(st.near), np.zeros_like(st.near_count), np.zeros_like(st.near_ref),
@@ -357,9 +364,9 @@ def _one_path_steps(st, parallel, nsteps, threads):
 
 
 def test_near_list_pairs_equal_the_whole_list_on_a_long_list(crowded_sim):
-    """pairs_scatter_near on a list longer than PREDICTABLE_PAIRS (the near list's branch-free
-    compaction) against pairs_scatter over the whole list (its own branch-free compaction): the
-    same forces bit for bit."""
+    """pairs_scatter_near (every near pair gathered, the octagon test on the lanes) on a list longer
+    than PREDICTABLE_PAIRS against pairs_scatter over the whole list (its branch-free compaction):
+    the same forces bit for bit."""
     st = crowded_sim.stepper
     b = st.nb
     npairs = int(b.nl_int[0])
@@ -370,12 +377,11 @@ def test_near_list_pairs_equal_the_whole_list_on_a_long_list(crowded_sim):
     E.update_near(st.gear, b.pairs, npairs, box, st.prm, near, count, ref, nint, True, 0.0, b.hist, False)
     assert nint[1] < 0.8 * npairs
     got, want = f0.copy(), f0.copy()
-    E.pairs_scatter_near(b.pairs, near, count, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
-                         b.pR.copy(), got, b.hist)
+    E.pairs_scatter_near(near, count, npairs, st.gear, wv, st.size, st.prm, b.pX.copy(), b.pR.copy(), got, b.hist)
     E.pairs_scatter(b.pairs, npairs, st.gear, wv, box, st.size, st.prm[K.P_Y], b.cand.copy(), b.pX.copy(),
                     b.pR.copy(), want)
     assert np.count_nonzero(got != f0) > 1000
-    assert np.array_equal(got, want)
+    assert _same_bytes(got, want)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -533,10 +539,10 @@ def test_serial_step_equals_the_step_before_issue_22(law):
     g1, f1, c1, h1, r1, _ = _serial_steps(st, 200, old=False)
     g2, f2, c2, h2, r2, _ = _serial_steps(st, 200, old=True)
     assert r1 == r2 >= 1
-    assert np.array_equal(g1, g2)
-    assert np.array_equal(f1, f2)
+    assert _same_bytes(g1, g2)
+    assert _same_bytes(f1, f2)
     assert c1[0] == c2[0]
-    assert np.array_equal(h1, h2)
+    assert _same_bytes(h1, h2)
     assert not np.array_equal(g1, st.gear)
     if law == "frictional":
         assert np.count_nonzero(h1) > 0
@@ -564,7 +570,7 @@ def test_serial_step_through_the_near_list_equals_the_whole_list(law, margin):
     assert made >= 6
     if margin == 1e-7:
         assert made > 150
-    assert np.array_equal(g1, g2) and np.array_equal(f1, f2) and np.array_equal(h1, h2) and c1[0] == c2[0]
+    assert _same_bytes(g1, g2) and _same_bytes(f1, f2) and _same_bytes(h1, h2) and c1[0] == c2[0]
 
 
 def _bodies(rng, n):
@@ -731,12 +737,11 @@ def test_frictional_pairs_through_the_near_list_equal_the_whole_list():
     near, count, ref, nint = _near(st)
     E.update_near(st.gear, b.pairs, npairs, box, st.prm, near, count, ref, nint, True, 0.0, h_new, True)
     assert 0 < nint[1] < npairs
-    E.pairs_scatter_near(b.pairs, near, count, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
-                         b.pR.copy(), f_new, h_new)
+    E.pairs_scatter_near(near, count, npairs, st.gear, wv, st.size, st.prm, b.pX.copy(), b.pR.copy(), f_new, h_new)
     pairs_scatter_frictional_old(b.pairs, npairs, st.gear, wv, box, st.size, st.prm, b.cand.copy(), b.pX.copy(),
                                  b.pR.copy(), f_old, h_old)
     assert np.count_nonzero(h_old[:npairs]) > 0 and np.count_nonzero(h_old[:npairs] == 0) > 0
-    assert np.array_equal(f_new, f_old) and np.array_equal(h_new, h_old)
+    assert _same_bytes(f_new, f_old) and _same_bytes(h_new, h_old)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -775,7 +780,7 @@ def test_parallel_step_equals_the_parallel_step_before_issue_22(threads):
         out[which] = (gear, force, clock, int(nl_int[2] - b.nl_int[2]))
     (g1, f1, c1, r1), (g2, f2, c2, r2) = out["new"], out["old"]
     assert r1 == r2 >= 1
-    assert np.array_equal(g1, g2) and np.array_equal(f1, f2) and c1[0] == c2[0]
+    assert _same_bytes(g1, g2) and _same_bytes(f1, f2) and c1[0] == c2[0]
     assert not np.array_equal(g1, st.gear)
 
 
@@ -958,3 +963,27 @@ def test_grain_scan_is_the_health_checks(seed):
     g[3, 17, 0] = np.nan                                # not a position or a velocity
     assert grain_scan(g, grain, mass)[0] is True
     assert grain_scan(gear, -np.ones(n, dtype=np.int64), mass)[1:] == (0.0, 0.0)
+    g = gear.copy()
+    g[1, 17, 0] = np.nan                                # a NaN speed is the maximum, as in numpy
+    assert np.isnan(grain_scan(g, grain, mass)[2]) and np.isnan(_health_before(g, grain, mass)[2])
+
+
+def test_octagons_apart_xy_is_the_octagon_test_on_frames_box_with_nan():
+    """With a NaN coordinate frames' folds skip it (from ±1e300) where a plain min would not:
+    octagons_apart_xy folds the same way, so its outcome is still that of the test on box."""
+    from drumsim.models.squares.octagon import octagons_apart_xy
+
+    rng = np.random.default_rng(12)
+    gear, verts, rb = _bodies(rng, 60)
+    gear[0, 5, 0] = np.nan
+    verts = verts.copy()
+    verts[9, 1, 1] = np.nan
+    h = E.dop_half_margin(np.nan_to_num(verts))
+    wv, box = _octagons(gear, verts, h)
+    for a in (5, 9):
+        for b in range(60):
+            if b != a:
+                want = E.boxes_apart(box, a, b) or E.diagonals_apart(box, a, b)
+                assert octagons_apart_xy(*wv[a].ravel(), *wv[b].ravel(), h) == want
+                assert octagons_apart_xy(*wv[b].ravel(), *wv[a].ravel(), h) == (
+                    E.boxes_apart(box, b, a) or E.diagonals_apart(box, b, a))

@@ -4,8 +4,10 @@ One call of ``advance_*`` runs ``nsteps`` steps without returning to Python, so 
 the kernels' alone. Each step calls a handful of per-step kernels that loop over all bodies, pairs or
 links; inside those loops only scalar functions are called (contact_force_xy, link_force): passing
 arrays into a function per item makes Numba reference-count them, which costs more than the physics.
-Contacts go through structure-of-arrays blocks: the listed pairs whose bounding boxes overlap are
-gathered into columns, and the branch-free overlap-and-force kernel runs over them on SIMD lanes.
+Contacts go through structure-of-arrays blocks: the step gathers the pairs of its near list (the
+listed pairs whose bounding octagons were close when it was made) into columns, and the branch-free
+overlap-and-force kernel runs over them on SIMD lanes, cutting the pairs whose octagons do not meet
+(contact_forces_cut_soa); the API's evaluation gathers the listed pairs whose octagons meet.
 
 Two builds: ``advance_serial`` adds every pair's and link's force straight into the per-body array
 (one thread, in the canonical pair order); ``advance_parallel`` computes per-pair and per-link rows
@@ -31,7 +33,8 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     wv [N, 3, 2]          world vertices scratch
     box [N, BOX_COLS]     cos φ, sin φ, bounding box and diagonal extents of every body, scratch
     trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig)
-    cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks of the box-overlapping pairs: indices,
+    cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks (cand: the evaluation's indices of its pairs;
+                          the step's blocks are the near rows in order):
                           inputs and results, S slots of C = SOA_CHUNK columns with rows
                           W = SOA_STRIDE apart (contact.contact_forces_soa)
     near [K, 3], near_count [K // SOA_CHUNK + 1], near_ref [N, 3] (cm, rad), near_int [2]
@@ -501,15 +504,7 @@ def _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, X, R, force, h
     else:
         C = SOA_STRIDE
         for i in range(n):
-            a = near[lo + i, 1]
-            b = near[lo + i, 2]
-            k = near[lo + i, 0]
-            X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
-            X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
-            X[19 * C + i] = gear[1, a, 2] * inv_dt
-            X[20 * C + i] = gear[1, b, 2] * inv_dt
-            X[21 * C + i] = hist[k, 0]
-            X[22 * C + i] = hist[k, 1]
+            _motion_column(X, i, near[lo + i, 0], near[lo + i, 1], near[lo + i, 2], gear, inv_dt, hist)
         frictional_forces_cut_soa(n, X, prm[P_Y], prm[P_CDAMP], prm[P_MU], prm[P_KT], prm[P_GT], prm[P_DT],
                                   prm[P_DOP], R)
         for i in range(n):
@@ -520,9 +515,9 @@ def _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, X, R, force, h
 
 
 @njit(cache=True)
-def pairs_scatter_near(pairs, near, near_count, npairs, gear, wv, box, size, prm, cand, X, R, force, hist):
+def pairs_scatter_near(near, near_count, npairs, gear, wv, size, prm, X, R, force, hist):
     """Contact forces of the listed pairs added into force [N, 3], in pair order, through the near
-    list (update_near): the serial step's pairs. Scratch slot 0 of cand, X, R. Under the
+    list (update_near): the serial step's pairs. Scratch slot 0 of X, R. Under the
     frictional law (prm[P_LAW]) updates hist [K, 2]. The same bits as pairs_scatter over the
     whole list (and, frictional, the step before the near list: tests/test_speed_paths.py)."""
     paper = prm[P_LAW] == CONTACT_PAPER
@@ -547,17 +542,21 @@ def _pair_chunk(pairs, lo, hi, gear, wv, box, size, Y, cand, X, R, force, branch
 def _gather_motion(X, m, pairs, cand, gear, inv_dt, hist):
     """Rows 17–22 of the frictional block (friction.frictional_forces_soa) for its columns 0..m−1:
     v_b − v_a (cm/s), the spins ω_a, ω_b (rad/s) and the pair's stored history ξ (cm)."""
-    C = SOA_STRIDE
     for i in range(m):
         k = cand[i]
-        a = pairs[k, 0]
-        b = pairs[k, 1]
-        X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
-        X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
-        X[19 * C + i] = gear[1, a, 2] * inv_dt
-        X[20 * C + i] = gear[1, b, 2] * inv_dt
-        X[21 * C + i] = hist[k, 0]
-        X[22 * C + i] = hist[k, 1]
+        _motion_column(X, i, k, pairs[k, 0], pairs[k, 1], gear, inv_dt, hist)
+
+
+@njit(cache=True, inline="always")
+def _motion_column(X, i, k, a, b, gear, inv_dt, hist):
+    """Rows 17–22 of column i of a frictional block for listed pair k of bodies a, b (_gather_motion)."""
+    C = SOA_STRIDE
+    X[17 * C + i] = (gear[1, b, 0] - gear[1, a, 0]) * inv_dt
+    X[18 * C + i] = (gear[1, b, 1] - gear[1, a, 1]) * inv_dt
+    X[19 * C + i] = gear[1, a, 2] * inv_dt
+    X[20 * C + i] = gear[1, b, 2] * inv_dt
+    X[21 * C + i] = hist[k, 0]
+    X[22 * C + i] = hist[k, 1]
 
 
 @njit(cache=True, parallel=True)
@@ -692,8 +691,8 @@ def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
 
 
 @njit(cache=True, parallel=True)
-def forces_lanes_parallel(pairs, near, near_count, npairs, gear, wv, box, size, prm, cand, pX, pR, link_ij,
-                          link_blk, inv_dt, lX, lR, lane_force, hist):
+def forces_lanes_parallel(near, near_count, npairs, gear, wv, box, size, prm, pX, pR, link_ij, link_blk, inv_dt, lX,
+                          lR, lane_force, hist):
     """The parallel step's force region: the pair chunks (through the near list, _near_chunk) and
     link blocks dealt to LANES lanes (chunk c to lane c mod LANES), each adding into its own force
     buffer lane_force [LANES, N, 3] with its own scratch slot. Which lane adds what depends on
@@ -791,7 +790,7 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
         update_near(gear, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int, stale, dnear, hist,
                     not paper)
         stale = False
-        pairs_scatter_near(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
+        pairs_scatter_near(near, near_count, nl_int[0], gear, wv, size, prm, pX, pR, force, hist)
         links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
         if step == nsteps - 1:
             correct_flat(gear, force, im3, half_dt2, coef)
@@ -836,7 +835,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
                     stale or nl_int[2] != builds, near_moved(gear, near_ref, rb), hist, not paper)
         stale = False
         builds = nl_int[2]
-        forces_lanes_parallel(pairs, near, near_count, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, link_ij,
+        forces_lanes_parallel(near, near_count, nl_int[0], gear, wv, box, size, prm, pX, pR, link_ij,
                               link_blk, inv_dt, lX, lR, lane_force, hist)
         reduce_correct_parallel(force, lane_force, gear, im3, half_dt2, coef, step < nsteps - 1)
     return STATUS_OK

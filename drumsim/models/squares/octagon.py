@@ -11,14 +11,26 @@ from numba import njit
 def octagons_apart_xy(a0x, a0y, a1x, a1y, a2x, a2y, b0x, b0y, b1x, b1y, b2x, b2y, h):
     """True when the bounding octagons of triangles a and b do not meet: their extents along x or
     y are apart, or along x + y or x − y with each widened by h = prm[P_DOP] (cm). The extents are
-    the min and max over the vertices of x, y, x + y and x − y, as engine.frames computes them
-    (min and max are exact, so their order does not change the outcome); written with | (no short
-    cut) so that it compiles to selects."""
-    return ((min(min(a0x, a1x), a2x) > max(max(b0x, b1x), b2x))
-            | (min(min(b0x, b1x), b2x) > max(max(a0x, a1x), a2x))
-            | (min(min(a0y, a1y), a2y) > max(max(b0y, b1y), b2y))
-            | (min(min(b0y, b1y), b2y) > max(max(a0y, a1y), a2y))
-            | (min(min(a0x + a0y, a1x + a1y), a2x + a2y) - h > max(max(b0x + b0y, b1x + b1y), b2x + b2y) + h)
-            | (min(min(b0x + b0y, b1x + b1y), b2x + b2y) - h > max(max(a0x + a0y, a1x + a1y), a2x + a2y) + h)
-            | (min(min(a0x - a0y, a1x - a1y), a2x - a2y) - h > max(max(b0x - b0y, b1x - b1y), b2x - b2y) + h)
-            | (min(min(b0x - b0y, b1x - b1y), b2x - b2y) - h > max(max(a0x - a0y, a1x - a1y), a2x - a2y) + h))
+    the min and max over the vertices of x, y, x + y and x − y, taken as engine._frame takes them
+    (from ±1e300, vertex 0 first), so the outcome is the same for every input, NaN included;
+    written with | (no short cut) so that it compiles to selects."""
+    return ((_lo(a0x, a1x, a2x) > _hi(b0x, b1x, b2x))
+            | (_lo(b0x, b1x, b2x) > _hi(a0x, a1x, a2x))
+            | (_lo(a0y, a1y, a2y) > _hi(b0y, b1y, b2y))
+            | (_lo(b0y, b1y, b2y) > _hi(a0y, a1y, a2y))
+            | (_lo(a0x + a0y, a1x + a1y, a2x + a2y) - h > _hi(b0x + b0y, b1x + b1y, b2x + b2y) + h)
+            | (_lo(b0x + b0y, b1x + b1y, b2x + b2y) - h > _hi(a0x + a0y, a1x + a1y, a2x + a2y) + h)
+            | (_lo(a0x - a0y, a1x - a1y, a2x - a2y) - h > _hi(b0x - b0y, b1x - b1y, b2x - b2y) + h)
+            | (_lo(b0x - b0y, b1x - b1y, b2x - b2y) - h > _hi(a0x - a0y, a1x - a1y, a2x - a2y) + h))
+
+
+@njit(cache=True, inline="always")
+def _lo(p0, p1, p2):
+    """min over three vertices, as engine._frame folds it."""
+    return min(min(min(1e300, p0), p1), p2)
+
+
+@njit(cache=True, inline="always")
+def _hi(p0, p1, p2):
+    """max over three vertices, as engine._frame folds it."""
+    return max(max(max(-1e300, p0), p1), p2)
