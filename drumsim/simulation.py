@@ -19,7 +19,8 @@ from . import models
 from .models.base import drive_ring
 from .config import Config, load_config
 from .errors import BlowUp, InputError
-from .observables import OUT_SIZE, grain_scan, measure, values_from_out
+from .models.common.health import grain_scan
+from .observables import OUT_SIZE, measure, values_from_out
 from .schedule import build_schedule, segment_at, total_steps
 from .stability import BED_STRAIN_KEYS, BED_STRAIN_WARN, checked_stability_report, resolve
 

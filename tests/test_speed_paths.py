@@ -938,10 +938,10 @@ def _health_before(gear, grain, mass):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_grain_scan_is_the_health_checks(seed):
-    """observables.grain_scan (one pass for Simulation.health and max_grain_speed) gives the numpy
+    """models.common.health.grain_scan (one pass for Simulation.health and max_grain_speed) gives the numpy
     formulas' values bit for bit on random states of 4-body grains and wall bodies (grain −1), and
     flags NaN and ±inf in positions and velocities (gear[0:2]) but not in higher derivatives."""
-    from drumsim.observables import grain_scan
+    from drumsim.models.common.health import grain_scan
 
     rng = np.random.default_rng(seed)
     n = 403

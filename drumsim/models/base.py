@@ -21,6 +21,7 @@ from ..neighbors import build_body_index, build_pairs
 from . import MAX_GRAINS
 from .common import constants as K
 from .common.drive import drive_body
+from .common.health import grain_scan
 
 PAIRS_PER_BODY = 48
 MAX_CELLS = 10 ** 8   # cells of the neighbour grid (0.8 GB of int64 at most)
@@ -301,8 +302,6 @@ class Stepper:
 
     def max_grain_speed(self) -> float:
         """Largest speed of a grain's centre of mass (cm/s) at the current state."""
-        from ..observables import grain_scan
-
         return grain_scan(self.gear, self.grain, self.mass)[2] / self.dt
 
     # ---------------------------------------------------------------- checkpoints
