@@ -258,6 +258,21 @@ def main():
         nover = int((ev.pair_out[:ev.n_pairs, 4] > 0).sum())
     else:                 # an older drumsim: its evaluator was not public
         nover = "n/a"
+    # what the runner adds at every sample (output.sample_interval): the observables, whose force
+    # evaluation is its own whole-list pass, and the health checks
+    if hasattr(sim, "measure"):
+        sim.measure()     # both compiled before they are timed
+        sim.health()
+        t0 = clock()
+        for _ in range(max(reps // 20, 5)):
+            sim.measure()
+        t_meas = (clock() - t0) / max(reps // 20, 5) * 1e6
+        t0 = clock()
+        for _ in range(max(reps // 20, 5)):
+            sim.health()
+        t_health = (clock() - t0) / max(reps // 20, 5) * 1e6
+        extra.append(f"a sample (the runner, every output.sample_interval): Simulation.measure() {t_meas:.1f} µs, "
+                     f"Simulation.health() {t_health:.1f} µs per call")
     grains = int((st.grain >= 0).sum())
     print(f"{label}: {sim.n} bodies ({grains} in grains), {len(st.link_ij)} links, listed pairs {npairs}, "
           f"box-pass {npass}, overlapping {nover}; δt = {st.dt:g} s; {'CPU' if args.cpu_time else 'wall'} time, "

@@ -494,8 +494,8 @@ def _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, X, R, force, h
     """Chunk c of the listed pairs through the near list: gather all its near pairs, compute their
     forces on SIMD lanes, cut the ones whose octagons do not meet (contact_forces_cut_soa), add them
     (and under the frictional law write their history: 0 for the cut ones; the pairs outside the
-    near list were zeroed when it was made). The same forces and history, bit for bit, as
-    _pair_chunk / _pair_chunk_frictional of chunk c, which test before they gather."""
+    near list were zeroed when it was made). The same forces and history, bit for bit, as the
+    whole list's chunk c, which tests before it gathers (_pair_chunk; tests/test_speed_paths.py)."""
     lo = c * SOA_CHUNK
     n = near_count[c]
     gather_near_all(near, lo, n, gear, wv, size, X)
