@@ -30,6 +30,10 @@ def main():
     args = ap.parse_args()
     if (args.run is None) == (args.case is None):
         ap.error("give --run or --case")
+    if any(not m > 0 for m in args.margins):
+        ap.error(f"--margins {' '.join(map(str, args.margins))}: every margin must be > 0 (cm)")
+    if args.steps < 1 or args.rounds < 1:
+        ap.error(f"--steps {args.steps}, --rounds {args.rounds}: both must be >= 1")
     from drumsim.models.common import constants as K
     from drumsim.simulation import Simulation
 

@@ -17,6 +17,7 @@ leaves out the time the process waited for a core.
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import time
@@ -75,6 +76,9 @@ def _rebuild(gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_i
 _GATHER_BRANCHY = getattr(E, "gather_pair_block_branchy", E.gather_pair_block)
 _PREDICTABLE = getattr(E, "PREDICTABLE_PAIRS", 1 << 62)
 _NEAR_ALL = hasattr(E, "gather_near_all")
+# 2026-12-24's gather_near_block took the branch choice as an eleventh argument, its first version did not
+_NEAR_BRANCHY_ARG = (not _NEAR_ALL and hasattr(E, "gather_near_block")
+                     and "branchy" in inspect.signature(E.gather_near_block.py_func).parameters)
 
 
 @njit
@@ -104,9 +108,11 @@ def _near_gather(pairs, near, near_count, npairs, gear, wv, box, size, cand, X):
     for c in range((npairs + SOA_CHUNK - 1) // SOA_CHUNK):
         if _NEAR_ALL:
             E.gather_near_all(near, c * SOA_CHUNK, near_count[c], gear, wv, size, X[0])
-        else:
+        elif _NEAR_BRANCHY_ARG:
             E.gather_near_block(pairs, near, c * SOA_CHUNK, near_count[c], gear, wv, box, size, cand[0], X[0],
                                 npairs <= _PREDICTABLE)
+        else:
+            E.gather_near_block(pairs, near, c * SOA_CHUNK, near_count[c], gear, wv, box, size, cand[0], X[0])
 
 
 @njit

@@ -468,28 +468,6 @@ def _block_forces(pairs, m, Y, cand, X, R, force):
 
 
 @njit(cache=True, inline="always")
-def _block_forces_frictional(pairs, m, prm, cand, X, R, force, hist):
-    """``_block_forces`` under the frictional law, for a block whose motion rows are gathered
-    (_gather_motion): the forces added and the new history written into hist [K, 2]."""
-    C = SOA_STRIDE
-    frictional_forces_soa(m, X, prm[P_Y], prm[P_CDAMP], prm[P_MU], prm[P_KT], prm[P_GT], prm[P_DT], R)
-    for i in range(m):
-        k = cand[i]
-        a = pairs[k, 0]
-        b = pairs[k, 1]
-        fbx = R[i]
-        fby = R[C + i]
-        force[a, 0] -= fbx
-        force[a, 1] -= fby
-        force[a, 2] += R[2 * C + i]
-        force[b, 0] += fbx
-        force[b, 1] += fby
-        force[b, 2] += R[3 * C + i]
-        hist[k, 0] = R[7 * C + i]
-        hist[k, 1] = R[8 * C + i]
-
-
-@njit(cache=True, inline="always")
 def _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, X, R, force, hist, paper):
     """Chunk c of the listed pairs through the near list: gather all its near pairs, compute their
     forces on SIMD lanes, cut the ones whose octagons do not meet (contact_forces_cut_soa), add them
