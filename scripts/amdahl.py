@@ -32,6 +32,7 @@ time, which on a shared machine leaves out the time it waited for a core.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -190,7 +191,9 @@ def profile(name, reps):
         parallel["frames"] = timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass,
                                    st.prm, f, st.trig.copy(), reps=reps)
         near = st.near_list()
-        near_args = (*near, npairs, st.gear, st.wv, st.box, st.size, st.prm)
+        # the lanes' link gather reads cos φ, sin φ from trig since 2026-12-26, from box before
+        angles = st.trig if "trig" in inspect.signature(E.gather_link_block.py_func).parameters else st.box
+        near_args = (*near, npairs, st.gear, st.wv, angles, st.size, st.prm)
         if not hasattr(E, "gather_near_all"):   # before 2026-12-25 the lanes also took pairs and cand
             near_args = (b.pairs, *near_args, b.cand)
         lanes["force lanes (pairs, links)"] = timed(

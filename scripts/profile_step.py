@@ -58,6 +58,12 @@ from bench import case_simulation  # noqa: E402
 clock = time.process_time if ARGS.cpu_time else time.perf_counter
 
 
+def link_angles(st):
+    """What the link gather reads cos φ, sin φ from: trig [2, N] since 2026-12-26 (the serial step
+    makes the box only for its near list), box [N, BOX_COLS] before."""
+    return st.trig if "trig" in inspect.signature(E.gather_link_block.py_func).parameters else st.box
+
+
 @njit
 def _repeat(reps, kernel, args):
     """kernel(*args) ``reps`` times in one compiled loop (no Python call overhead per call)."""
@@ -186,7 +192,8 @@ def main():
             ("frames", timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass, st.prm, f,
                              st.trig.copy(), reps=reps)),
             ("force lanes (pairs, links)",
-             timed(E.forces_lanes_parallel, *st.near_list(), npairs, *state, st.size, st.prm, b.pX, b.pR,
+             timed(E.forces_lanes_parallel, *st.near_list(), npairs, st.gear, st.wv, link_angles(st), st.size, st.prm,
+                   b.pX, b.pR,
                    st.link_ij, st.link_blk, inv_dt, st.lX, st.lR, st.lane_force, b.hist,
                    reps=reps) if _NEAR_ALL else   # since 2026-12-25
              timed(E.forces_lanes_parallel, b.pairs, *st.near_list(), npairs, *state, st.size, st.prm,
@@ -212,7 +219,7 @@ def main():
                              reps=reps)),
             ("pairs", timed(E.pairs_scatter, b.pairs, npairs, *state, st.size, st.prm[K.P_Y], b.cand,
                             b.pX, b.pR, f, reps=reps)),
-            ("links", timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, st.box, inv_dt, st.lX,
+            ("links", timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, link_angles(st), inv_dt, st.lX,
                             st.lR, f, reps=reps)),
         ]
     nl_int = b.nl_int.copy()

@@ -759,11 +759,11 @@ def kernel_work(st, b, npairs, case_counts):
     tsc.lines = tall.lines
     work["scatter of pair forces"] = (tsc, npass, "passing pair")
     # the beams: gather, SIMD kernel, scatter (links_scatter), and the SIMD kernel alone
-    _, tl = count(E.links_scatter, W("link_ij"), W("link_blk"), W("gear"), W("box"), inv_dt, W("lX"), W("lR"),
+    _, tl = count(E.links_scatter, W("link_ij"), W("link_blk"), W("gear"), W("trig"), inv_dt, W("lX"), W("lR"),
                   W("force"))
     work["beams"] = (tl, nlinks, "link")
     lX = W("lX")
-    count(E.gather_link_block, W("link_ij"), 0, min(SOA_CHUNK, nlinks), W("gear"), W("box"), inv_dt, lX[0])
+    count(E.gather_link_block, W("link_ij"), 0, min(SOA_CHUNK, nlinks), W("gear"), W("trig"), inv_dt, lX[0])
     _, tlk = count(link_forces_soa, min(SOA_CHUNK, nlinks), lX[0], W("link_blk")[0], W("lR")[0])
     work["beams: SIMD kernel alone"] = (tlk, min(SOA_CHUNK, nlinks), "link")
     # the rebuild (one, forced; amortised per step by the caller)
@@ -820,10 +820,10 @@ def kernel_times(ps, sim, st, b, reps, clock):
     for branchy in (True, False):
         out[f"gather ns/listed pair, {'branch' if branchy else 'branch-free'}"] = timed(
             ps._gather_with, branchy, b.pairs, npairs, *state, st.size, b.cand, b.pX, reps=reps) * 1e3 / npairs
-    out["beams"] = timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, st.box, inv_dt, st.lX, st.lR, f,
+    out["beams"] = timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, st.trig, inv_dt, st.lX, st.lR, f,
                          reps=reps)
     nl0 = min(SOA_CHUNK, len(st.link_ij))
-    E.gather_link_block(st.link_ij, 0, nl0, st.gear, st.box, inv_dt, st.lX[0])
+    E.gather_link_block(st.link_ij, 0, nl0, st.gear, st.trig, inv_dt, st.lX[0])
     out["beams: SIMD kernel alone"] = timed(_hot_links(), nl0, st.lX[0], st.link_blk[0], st.lR[0], 10,
                                             reps=reps) / 10 * len(st.link_ij) / nl0
     t_build = timed(ps._rebuild, st.gear, st.rb, st.grain, st.prm, b.pairs.copy(), b.body_start.copy(),

@@ -69,14 +69,15 @@ def pairs_scatter_old(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
 
 
 @njit(cache=True)
-def links_scatter_old(link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
-    """engine.links_scatter before 2026-12-15."""
+def links_scatter_old(link_ij, link_blk, gear, trig, inv_dt, lX, lR, force):
+    """engine.links_scatter before 2026-12-15 (cos φ, sin φ from trig [2, N], as the gather reads them
+    since 2026-12-26; frames writes the same values into box's first columns)."""
     C = SOA_STRIDE
     nl = link_ij.shape[0]
     for c in range((nl + SOA_CHUNK - 1) // SOA_CHUNK):
         lo = c * SOA_CHUNK
         n = min(SOA_CHUNK, nl - lo)
-        E.gather_link_block(link_ij, lo, n, gear, box, inv_dt, lX[0])
+        E.gather_link_block(link_ij, lo, n, gear, trig, inv_dt, lX[0])
         link_forces_soa(n, lX[0], link_blk[c], lR[0])
         for i in range(n):
             a = link_ij[lo + i, 0]
@@ -112,7 +113,7 @@ def advance_parallel_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, s
             return st
         E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
         E.pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[K.P_Y], cand, pX, pR, pair_out)
-        E.links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
+        E.links_rows_parallel(link_ij, link_blk, gear, trig, inv_dt, lX, lR, link_out)
         E.gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
         correct_parallel(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return K.STATUS_OK
@@ -177,13 +178,13 @@ def advance_serial_old(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, siz
             pairs_scatter_old(pairs, nl_int[0], gear, wv, box, size, prm[K.P_Y], cand, pX, pR, force)
         else:
             pairs_scatter_frictional_old(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, force, hist)
-        links_scatter_old(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
+        links_scatter_old(link_ij, link_blk, gear, trig, inv_dt, lX, lR, force)
         correct(gear, force, inv_mass, inv_inertia, half_dt2, coef)
     return K.STATUS_OK
 
 
 @njit(cache=True, parallel=True)
-def forces_lanes_parallel_old(pairs, npairs, gear, wv, box, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
+def forces_lanes_parallel_old(pairs, npairs, gear, wv, box, trig, size, Y, cand, pX, pR, link_ij, link_blk, inv_dt,
                               lX, lR, lane_force):
     """engine.forces_lanes_parallel before issue #22, the paper's law: chunk c to lane c mod LANES,
     the box test alone (branchy gather), each lane adding into its own buffer."""
@@ -214,7 +215,7 @@ def forces_lanes_parallel_old(pairs, npairs, gear, wv, box, size, Y, cand, pX, p
                 f[b, 1] += fby
                 f[b, 2] += pR[lane, 3 * C + i]
         for c in range(lane, nblocks, E.LANES):
-            E._link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
+            E._link_block(link_ij, c, link_blk, gear, trig, inv_dt, lX[lane], lR[lane], f)
 
 
 @njit(cache=True, parallel=True)
@@ -249,7 +250,7 @@ def advance_parallel_before_22(nsteps, gear, inv_mass, inv_inertia, mass, verts,
         if st != K.STATUS_OK:
             return st
         E.frames_parallel(gear, verts, wv, box, mass, prm, force, trig)
-        forces_lanes_parallel_old(pairs, nl_int[0], gear, wv, box, size, prm[K.P_Y], cand, pX, pR, link_ij,
+        forces_lanes_parallel_old(pairs, nl_int[0], gear, wv, box, trig, size, prm[K.P_Y], cand, pX, pR, link_ij,
                                   link_blk, inv_dt, lX, lR, lane_force)
         reduce_correct_parallel_old(force, lane_force, gear, inv_mass, inv_inertia, half_dt2, coef)
     return K.STATUS_OK

@@ -433,7 +433,7 @@ def test_blocks_do_not_depend_on_scratch_slots(settled):
         link_out = np.full((nl, LINK_OUT_ROWS), np.nan)
         E.pairs_rows_parallel(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[K.P_Y], cand, pX, pR,
                               pair_out)
-        E.links_rows_parallel(sim.link_ij, sim.link_blk, sim.gear, box, inv_dt, lX, lR, link_out)
+        E.links_rows_parallel(sim.link_ij, sim.link_blk, sim.gear, trig, inv_dt, lX, lR, link_out)
         rows[slots] = (pair_out, link_out)
     assert np.array_equal(rows[1][0], rows[3][0]) and np.array_equal(rows[1][1], rows[3][1])
     pair_out, link_out = rows[1]
@@ -442,7 +442,7 @@ def test_blocks_do_not_depend_on_scratch_slots(settled):
     f_serial = force0.copy()
     E.pairs_scatter(b.pairs, npairs, sim.gear, wv, box, sim.size, sim.prm[K.P_Y], sim.nb.cand, sim.nb.pX,
                     sim.nb.pR, f_serial)
-    E.links_scatter(sim.link_ij, sim.link_blk, sim.gear, box, inv_dt, sim.lX, sim.lR, f_serial)
+    E.links_scatter(sim.link_ij, sim.link_blk, sim.gear, trig, inv_dt, sim.lX, sim.lR, f_serial)
     f_rows = force0.copy()
     P = b.pairs[:npairs]
     for c, sgn in ((0, -1.0), (1, 1.0)):

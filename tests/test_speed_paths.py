@@ -133,6 +133,7 @@ def test_gather_equals_branchy_gather_random(seed, kernel):
 
 def test_gather_equals_branchy_gather_settled(settled_sim):
     sim = settled_sim
+    E.boxes(sim.wv, sim.box, sim.prm, sim.trig)   # the step makes the box only for its near list
     npairs = int(sim.nb.nl_int[0])
     assert npairs > SOA_CHUNK
     new = _blocks(E.gather_pair_block, sim.nb.pairs, npairs, sim.gear, sim.wv, sim.box, sim.size)
@@ -229,10 +230,10 @@ def test_serial_scatter_equals_old_scatter(settled_sim):
     got, ref = f0.copy(), f0.copy()
     E.pairs_scatter(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[K.P_Y], st.nb.cand, st.nb.pX,
                     st.nb.pR, got)
-    E.links_scatter(st.link_ij, st.link_blk, st.gear, box, inv_dt, st.lX, st.lR, got)
+    E.links_scatter(st.link_ij, st.link_blk, st.gear, trig, inv_dt, st.lX, st.lR, got)
     pairs_scatter_old(st.nb.pairs, npairs, st.gear, wv, box, st.size, st.prm[K.P_Y], st.nb.cand, st.nb.pX,
                       st.nb.pR, ref)
-    links_scatter_old(st.link_ij, st.link_blk, st.gear, box, inv_dt, st.lX, st.lR, ref)
+    links_scatter_old(st.link_ij, st.link_blk, st.gear, trig, inv_dt, st.lX, st.lR, ref)
     assert not np.array_equal(got, f0)        # contacts and beams did add something
     assert np.array_equal(got, ref)
 
@@ -656,22 +657,32 @@ def test_near_list_holds_every_pair_that_can_meet_until_it_is_made_anew(seed):
 
 
 def test_frames_moved_is_frames_and_both_motion_checks(settled_sim):
-    """engine.frames_moved (the serial step's frames with the two lists' motion checks in the same
-    pass): wv, box, force and trig bit for bit those of frames, the squared displacement the pair
-    list's check (rebuild._moved) compares with (skin/2)², and the near list's bound, near_moved."""
+    """engine.frames_moved (the serial step's frames without the box, with the two lists' motion
+    checks in the same pass): wv, force and trig bit for bit those of frames, the box untouched, and
+    engine.boxes then makes frames' box bit for bit (NaN vertices included); the squared
+    displacement the pair list's check (rebuild._moved) compares with (skin/2)², and the near list's
+    bound, near_moved."""
     from drumsim.models.common.rebuild import maybe_rebuild
 
     st = settled_sim.stepper
     rng = np.random.default_rng(5)
     gear = st.gear.copy()
+    gear[0, 7, 0] = np.nan              # one body's frame of NaN: the fold keeps frames' outcome
     nl_ref = np.ascontiguousarray(gear[0, :, :2] + rng.normal(scale=1e-3, size=(st.n, 2)))
     near_ref = np.ascontiguousarray(gear[0] + rng.normal(scale=1e-3, size=(st.n, 3)))
-    out = [np.zeros_like(a) for a in (st.wv, st.box, st.force_buf, st.trig)]
+    out = [np.zeros_like(a) for a in (st.wv, st.force_buf, st.trig)]
     ref = [np.zeros_like(a) for a in (st.wv, st.box, st.force_buf, st.trig)]
-    d2, dn = E.frames_moved(gear, st.verts, out[0], out[1], st.mass, st.prm, out[2], out[3], nl_ref, near_ref, st.rb)
+    d2, dn = E.frames_moved(gear, st.verts, out[0], st.mass, st.prm, out[1], out[2], nl_ref, near_ref, st.rb)
     E.frames(gear, st.verts, ref[0], ref[1], st.mass, st.prm, ref[2], ref[3])
-    for a, b in zip(out, ref):
-        assert np.array_equal(a, b)
+    for a, b in zip(out, (ref[0], ref[2], ref[3])):
+        assert a.tobytes() == b.tobytes()
+    box = np.full_like(st.box, -7.0)
+    E.boxes(out[0], box, st.prm, out[2])
+    assert box.tobytes() == ref[1].tobytes()
+    gear[0, 7, 0] = st.gear[0, 7, 0]
+    nl_ref[7] = gear[0, 7, :2]
+    near_ref[7] = gear[0, 7]
+    d2, dn = E.frames_moved(gear, st.verts, out[0], st.mass, st.prm, out[1], out[2], nl_ref, near_ref, st.rb)
     assert d2 == ((gear[0, :, :2] - nl_ref) ** 2).sum(axis=1).max()
     assert dn == E.near_moved(gear, near_ref, st.rb) > 0
     # the pair list's own check agrees on which side of (skin/2)² this is

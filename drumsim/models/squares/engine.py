@@ -32,7 +32,9 @@ Array arguments (N bodies, L links, K pair capacity, T threads); units CGS:
     cell_start, cell_next, cell_tmp   neighbour scratch
     wv [N, 3, 2]          world vertices scratch
     box [N, BOX_COLS]     cos φ, sin φ, bounding box and diagonal extents of every body, scratch
-    trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig)
+                          (the serial step makes it only when its near list is made anew: boxes)
+    trig [2, N]           cos φ, sin φ scratch (contiguous rows, for the SIMD loop body_trig; the
+                          link gather reads them here)
     cand [S, C], pX [S, 17·W], pR [S, 7·W]   pair blocks (cand: the evaluation's indices of its pairs;
                           the step's blocks are the near rows in order):
                           inputs and results, S slots of C = SOA_CHUNK columns with rows
@@ -130,12 +132,28 @@ def body_trig(gear, cos_out, sin_out):
 
 
 @njit(cache=True, inline="always")
-def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
-    """frames for body i (shared by the serial and parallel loops)."""
+def _frame_vertices(i, gear, verts, wv, mass, prm, force, trig):
+    """Body i's world vertices into wv and its external force into force (frames without the box)."""
     c = trig[0, i]
     s = trig[1, i]
     x = gear[0, i, 0]
     y = gear[0, i, 1]
+    for k in range(3):
+        vx = verts[i, k, 0]
+        vy = verts[i, k, 1]
+        wv[i, k, 0] = x + c * vx - s * vy
+        wv[i, k, 1] = y + s * vx + c * vy
+    # (no division once the settling drag is off, as after settling: m·0/δt is 0.0 itself)
+    drag = mass[i] * prm[P_DRAG] / prm[P_DT] if prm[P_DRAG] != 0.0 else 0.0
+    force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
+    force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
+    force[i, 2] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _frame_box(i, wv, box, prm, trig):
+    """Body i's row of box from its world vertices wv and trig (frames' box: the extents folded
+    from ±1e300 over the vertices in order)."""
     x0 = 1e300
     x1 = -1e300
     y0 = 1e300
@@ -145,12 +163,8 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
     v0 = 1e300
     v1 = -1e300
     for k in range(3):
-        vx = verts[i, k, 0]
-        vy = verts[i, k, 1]
-        px = x + c * vx - s * vy
-        py = y + s * vx + c * vy
-        wv[i, k, 0] = px
-        wv[i, k, 1] = py
+        px = wv[i, k, 0]
+        py = wv[i, k, 1]
         x0 = min(x0, px)
         x1 = max(x1, px)
         y0 = min(y0, py)
@@ -159,8 +173,8 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
         u1 = max(u1, px + py)
         v0 = min(v0, px - py)
         v1 = max(v1, px - py)
-    box[i, 0] = c
-    box[i, 1] = s
+    box[i, 0] = trig[0, i]
+    box[i, 1] = trig[1, i]
     box[i, 2] = x0
     box[i, 3] = x1
     box[i, 4] = y0
@@ -170,11 +184,22 @@ def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
     box[i, 7] = u1 + h
     box[i, 8] = v0 - h
     box[i, 9] = v1 + h
-    # (no division once the settling drag is off, as after settling: m·0/δt is 0.0 itself)
-    drag = mass[i] * prm[P_DRAG] / prm[P_DT] if prm[P_DRAG] != 0.0 else 0.0
-    force[i, 0] = mass[i] * prm[P_GX] - drag * gear[1, i, 0]
-    force[i, 1] = mass[i] * prm[P_GY] - drag * gear[1, i, 1]
-    force[i, 2] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _frame(i, gear, verts, wv, box, mass, prm, force, trig):
+    """frames for body i (shared by the serial and parallel loops)."""
+    _frame_vertices(i, gear, verts, wv, mass, prm, force, trig)
+    _frame_box(i, wv, box, prm, trig)
+
+
+@njit(cache=True)
+def boxes(wv, box, prm, trig):
+    """frames' box [N, BOX_COLS] of every body from its world vertices wv [N, 3, 2] (cm) and trig
+    [2, N]: the serial step makes it only when the near list is made anew (near_due), the one step
+    that reads it."""
+    for i in range(wv.shape[0]):
+        _frame_box(i, wv, box, prm, trig)
 
 
 @njit(cache=True)
@@ -197,8 +222,9 @@ def frames_parallel(gear, verts, wv, box, mass, prm, force, trig):
 
 
 @njit(cache=True, error_model="numpy")
-def frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref, rb):
-    """``frames``, and in the same pass over the bodies the two lists' motion checks: returns
+def frames_moved(gear, verts, wv, mass, prm, force, trig, nl_ref, near_ref, rb):
+    """``frames`` without the box (trig, wv, force; ``boxes`` makes the box when the near list
+    needs it), and in the same pass over the bodies the two lists' motion checks: returns
     (the largest squared displacement since the pair list's build, nl_ref [N, 2], cm², as
     rebuild._moved computes it; near_moved's bound since the near list's, near_ref [N, 3], cm).
     The serial step's: one pass over the bodies instead of three."""
@@ -207,7 +233,7 @@ def frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref,
     d1 = 0.0
     d2 = 0.0
     for i in range(gear.shape[1]):
-        _frame(i, gear, verts, wv, box, mass, prm, force, trig)
+        _frame_vertices(i, gear, verts, wv, mass, prm, force, trig)
         dx = gear[0, i, 0] - nl_ref[i, 0]
         dy = gear[0, i, 1] - nl_ref[i, 1]
         r2 = dx * dx + dy * dy
@@ -377,6 +403,13 @@ def build_near(pairs, npairs, box, gap, near, near_count, hist, zero_hist):
                     hist[k, 1] = 0.0
 
 
+@njit(cache=True, inline="always")
+def near_due(prm, stale, moved):
+    """Whether update_near makes the near list anew: ``stale``, or near_moved's bound ``moved`` (cm)
+    has reached NEAR_SLACK·2·prm[P_NEAR]."""
+    return stale or moved >= NEAR_SLACK * 2.0 * prm[P_NEAR]
+
+
 @njit(cache=True)
 def update_near(gear, pairs, npairs, box, prm, near, near_count, near_ref, near_int, stale, moved, hist,
                 zero_hist):
@@ -384,10 +417,9 @@ def update_near(gear, pairs, npairs, box, prm, near, near_count, near_ref, near_
     just rebuilt, or the advance call is new) or when ``moved``, near_moved's bound at this state
     (cm), reaches NEAR_SLACK·2·prm[P_NEAR]; near_ref [N, 3] takes the positions it was made at.
     near_int [2]: lists made, and the pairs in the latest (statistics)."""
-    m = prm[P_NEAR]
-    if not stale and moved < NEAR_SLACK * 2.0 * m:
+    if not near_due(prm, stale, moved):
         return
-    build_near(pairs, npairs, box, 2.0 * m, near, near_count, hist, zero_hist)
+    build_near(pairs, npairs, box, 2.0 * prm[P_NEAR], near, near_count, hist, zero_hist)
     for i in range(gear.shape[1]):
         near_ref[i, 0] = gear[0, i, 0]
         near_ref[i, 1] = gear[0, i, 1]
@@ -596,37 +628,37 @@ def pairs_rows_parallel(pairs, npairs, gear, wv, box, size, Y, cand, X, R, pair_
 
 
 @njit(cache=True)
-def gather_link_block(link_ij, lo, n, gear, box, inv_dt, X):
+def gather_link_block(link_ij, lo, n, gear, trig, inv_dt, X):
     """Body state of links lo..lo+n−1 into columns 0..n−1 of a link block X [14·SOA_STRIDE]
-    (rows as in beams.link_forces_soa)."""
+    (rows as in beams.link_forces_soa; cos φ and sin φ from trig [2, N], frames' body_trig)."""
     C = SOA_STRIDE
     for i in range(n):
         a = link_ij[lo + i, 0]
         b = link_ij[lo + i, 1]
         X[i] = gear[0, a, 0]
         X[C + i] = gear[0, a, 1]
-        X[2 * C + i] = box[a, 0]
-        X[3 * C + i] = box[a, 1]
+        X[2 * C + i] = trig[0, a]
+        X[3 * C + i] = trig[1, a]
         X[4 * C + i] = gear[1, a, 0] * inv_dt
         X[5 * C + i] = gear[1, a, 1] * inv_dt
         X[6 * C + i] = gear[1, a, 2] * inv_dt
         X[7 * C + i] = gear[0, b, 0]
         X[8 * C + i] = gear[0, b, 1]
-        X[9 * C + i] = box[b, 0]
-        X[10 * C + i] = box[b, 1]
+        X[9 * C + i] = trig[0, b]
+        X[10 * C + i] = trig[1, b]
         X[11 * C + i] = gear[1, b, 0] * inv_dt
         X[12 * C + i] = gear[1, b, 1] * inv_dt
         X[13 * C + i] = gear[1, b, 2] * inv_dt
 
 
 @njit(cache=True, inline="always")
-def _link_block(link_ij, c, link_blk, gear, box, inv_dt, X, R, force):
+def _link_block(link_ij, c, link_blk, gear, trig, inv_dt, X, R, force):
     """Beam forces of link block c (links c·SOA_CHUNK …) added into force [N, 3], in link order,
     with one scratch slot (X [14·W], R [5·W])."""
     C = SOA_STRIDE
     lo = c * SOA_CHUNK
     n = min(SOA_CHUNK, link_ij.shape[0] - lo)
-    gather_link_block(link_ij, lo, n, gear, box, inv_dt, X)
+    gather_link_block(link_ij, lo, n, gear, trig, inv_dt, X)
     link_forces_soa(n, X, link_blk[c], R)
     for i in range(n):
         a = link_ij[lo + i, 0]
@@ -642,16 +674,16 @@ def _link_block(link_ij, c, link_blk, gear, box, inv_dt, X, R, force):
 
 
 @njit(cache=True)
-def links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force):
+def links_scatter(link_ij, link_blk, gear, trig, inv_dt, lX, lR, force):
     """Beam forces of every link added into force [N, 3], in link order, block by block: gather the
     state (lX [S, 14·W], slot 0), compute on SIMD lanes with the static parameter blocks
     link_blk [B, 9·W] (lR [S, 5·W]), add."""
     for c in range((link_ij.shape[0] + SOA_CHUNK - 1) // SOA_CHUNK):
-        _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[0], lR[0], force)
+        _link_block(link_ij, c, link_blk, gear, trig, inv_dt, lX[0], lR[0], force)
 
 
 @njit(cache=True, parallel=True)
-def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
+def links_rows_parallel(link_ij, link_blk, gear, trig, inv_dt, lX, lR, link_out):
     """Per link l: link_out[l] = (fax, fay, ta, tb, energy), over Numba's threads; scratch slot t
     takes blocks t, t + S, … as in pairs_rows_parallel."""
     nl = link_ij.shape[0]
@@ -661,7 +693,7 @@ def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
         for c in range(t, nblocks, nslots):
             lo = c * SOA_CHUNK
             n = min(SOA_CHUNK, nl - lo)
-            gather_link_block(link_ij, lo, n, gear, box, inv_dt, lX[t])
+            gather_link_block(link_ij, lo, n, gear, trig, inv_dt, lX[t])
             link_forces_soa(n, lX[t], link_blk[c], lR[t])
             for i in range(n):
                 for col in range(LINK_OUT_ROWS):
@@ -669,7 +701,7 @@ def links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out):
 
 
 @njit(cache=True, parallel=True)
-def forces_lanes_parallel(near, near_count, npairs, gear, wv, box, size, prm, pX, pR, link_ij, link_blk, inv_dt, lX,
+def forces_lanes_parallel(near, near_count, npairs, gear, wv, trig, size, prm, pX, pR, link_ij, link_blk, inv_dt, lX,
                           lR, lane_force, hist):
     """The parallel step's force region: the pair chunks (through the near list, _near_chunk) and
     link blocks dealt to LANES lanes (chunk c to lane c mod LANES), each adding into its own force
@@ -689,7 +721,7 @@ def forces_lanes_parallel(near, near_count, npairs, gear, wv, box, size, prm, pX
         for c in range(lane, nchunks, LANES):
             _near_chunk(near, near_count, c, gear, wv, size, prm, inv_dt, pX[lane], pR[lane], f, hist, paper)
         for c in range(lane, nblocks, LANES):
-            _link_block(link_ij, c, link_blk, gear, box, inv_dt, lX[lane], lR[lane], f)
+            _link_block(link_ij, c, link_blk, gear, trig, inv_dt, lX[lane], lR[lane], f)
 
 
 @njit(cache=True, parallel=True)
@@ -743,7 +775,8 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
     near_ref [N, 3], near_int [2] scratch), made anew at the start of the call: the same bits as
     through the whole list. frames_moved checks both lists' motion in its pass over the bodies, so
     the pair list is rebuilt after the frames (which do not depend on it) at the same steps as
-    before."""
+    before. Only the near list's making reads the octagons (box): they are made (boxes) at the
+    steps that make it (near_due), not at every step; the beams read cos φ, sin φ from trig."""
     dt = prm[P_DT]
     inv_dt = 1.0 / dt
     half_dt2 = 0.5 * dt * dt
@@ -758,18 +791,20 @@ def advance_serial(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size, g
         clock[0] += omega * dt
         drive_all(gear, driven, drive_ref, clock[0], omega, dt)
         # frames and both lists' motion checks in one pass (the list is not an input of frames)
-        d2, dnear = frames_moved(gear, verts, wv, box, mass, prm, force, trig, nl_ref, near_ref, rb)
+        d2, dnear = frames_moved(gear, verts, wv, mass, prm, force, trig, nl_ref, near_ref, rb)
         if d2 > half_skin * half_skin:
             st = _rebuild_list(paper, True, gear, rb, grain, prm, pairs, body_start, body_entries, nl_ref, nl_int,
                                cell_start, cell_next, cell_tmp, hist, pairs_old, hist_old)
             if st != STATUS_OK:
                 return st
             stale = True
+        if near_due(prm, stale, dnear):   # the box is read only by the near list's making
+            boxes(wv, box, prm, trig)
         update_near(gear, pairs, nl_int[0], box, prm, near, near_count, near_ref, near_int, stale, dnear, hist,
                     not paper)
         stale = False
         pairs_scatter_near(near, near_count, nl_int[0], gear, wv, size, prm, pX, pR, force, hist)
-        links_scatter(link_ij, link_blk, gear, box, inv_dt, lX, lR, force)
+        links_scatter(link_ij, link_blk, gear, trig, inv_dt, lX, lR, force)
         if step == nsteps - 1:
             correct_flat(gear, force, im3, half_dt2, coef)
         else:
@@ -813,7 +848,7 @@ def advance_parallel(nsteps, gear, inv_mass, inv_inertia, mass, verts, rb, size,
                     stale or nl_int[2] != builds, near_moved(gear, near_ref, rb), hist, not paper)
         stale = False
         builds = nl_int[2]
-        forces_lanes_parallel(near, near_count, nl_int[0], gear, wv, box, size, prm, pX, pR, link_ij,
+        forces_lanes_parallel(near, near_count, nl_int[0], gear, wv, trig, size, prm, pX, pR, link_ij,
                               link_blk, inv_dt, lX, lR, lane_force, hist)
         reduce_correct_parallel(force, lane_force, gear, im3, half_dt2, coef, step < nsteps - 1)
     return STATUS_OK
@@ -838,6 +873,6 @@ def evaluate_forces(gear, mass, verts, rb, size, grain, species, link_ij, link_b
         pairs_rows_parallel(pairs, nl_int[0], gear, wv, box, size, prm[P_Y], cand, pX, pR, pair_out)
     else:
         pairs_rows_frictional_parallel(pairs, nl_int[0], gear, wv, box, size, prm, cand, pX, pR, pair_out, hist)
-    links_rows_parallel(link_ij, link_blk, gear, box, inv_dt, lX, lR, link_out)
+    links_rows_parallel(link_ij, link_blk, gear, trig, inv_dt, lX, lR, link_out)
     gather_parallel(link_start, link_entries, link_out, body_start, body_entries, pair_out, force)
     return STATUS_OK

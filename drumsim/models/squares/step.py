@@ -99,6 +99,7 @@ class SquaresStepper(Stepper):
         copies (near [K, 3], near_count), for tools that time the force kernels on a frozen state
         (scripts/profile_step.py, scripts/amdahl.py)."""
         near, count = self.near.copy(), self.near_count.copy()
+        E.boxes(self.wv, self.box, self.prm, self.trig)   # the serial step makes the box only for its near list
         E.update_near(self.gear, self.nb.pairs, int(self.nb.nl_int[0]), self.box, self.prm, near, count,
                       self.near_ref.copy(), self.near_int.copy(), True, 0.0, self.nb.hist.copy(), False)
         return near, count
