@@ -191,7 +191,7 @@ def profile(name, reps):
         parallel["frames"] = timed(E.frames_parallel, st.gear, st.verts, st.wv.copy(), st.box.copy(), st.mass,
                                    st.prm, f, st.trig.copy(), reps=reps)
         near = st.near_list()
-        # the lanes' link gather reads cos φ, sin φ from trig since 2026-12-26, from box before
+        # the lanes' link gather reads cos φ, sin φ from trig since 2026-12-25, from box before
         angles = st.trig if "trig" in inspect.signature(E.gather_link_block.py_func).parameters else st.box
         near_args = (*near, npairs, st.gear, st.wv, angles, st.size, st.prm)
         if not hasattr(E, "gather_near_all"):   # before 2026-12-25 the lanes also took pairs and cand

@@ -59,7 +59,7 @@ clock = time.process_time if ARGS.cpu_time else time.perf_counter
 
 
 def link_angles(st):
-    """What the link gather reads cos φ, sin φ from: trig [2, N] since 2026-12-26 (the serial step
+    """What the link gather reads cos φ, sin φ from: trig [2, N] since 2026-12-25 (the serial step
     makes the box only for its near list), box [N, BOX_COLS] before."""
     return st.trig if "trig" in inspect.signature(E.gather_link_block.py_func).parameters else st.box
 
@@ -175,11 +175,13 @@ def main():
     b = st.nb
     reps = args.reps
     steps0, builds0 = sim.step, int(b.nl_int[2])
+    near0 = int(st.near_int[0]) if hasattr(st, "near_int") else 0
     sim.advance(200)
     t0 = clock()
     sim.advance(reps)
     t_step = (clock() - t0) / reps * 1e6
     interval = (sim.step - steps0) / max(int(b.nl_int[2]) - builds0, 1)
+    near_made = int(st.near_int[0]) - near0 if hasattr(st, "near_int") else 0
     g = st.gear.copy()
     f = st.force_buf.copy()
     half_dt2 = 0.5 * st.dt ** 2
@@ -222,13 +224,25 @@ def main():
             ("links", timed(E.links_scatter, st.link_ij, st.link_blk, st.gear, link_angles(st), inv_dt, st.lX,
                             st.lR, f, reps=reps)),
         ]
+    if not sim.parallel and hasattr(E, "boxes"):
+        # since 2026-12-25 the serial step's frames leave out the octagons (box): boxes makes them
+        # only at the steps that make the near list anew (engine.near_due)
+        t_lean = timed(E.frames_moved, st.gear, st.verts, st.wv.copy(), st.mass, st.prm, f, st.trig.copy(), b.nl_ref,
+                       st.near_ref, st.rb, reps=reps)
+        t_boxes = timed(E.boxes, st.wv.copy(), st.box.copy(), st.prm, st.trig, reps=reps)
+        every = (sim.step - steps0) / max(near_made, 1)
+        early_extra = [f"the step's frames = frames_moved {t_lean:.1f} µs (vertices, forces, both lists' motion checks) + "
+                       f"boxes {t_boxes:.1f} µs at each making of the near list (every {every:.1f} steps over the timed "
+                       f"steps: {t_boxes / every:.1f} µs per step)"]
+    else:
+        early_extra = []
     nl_int = b.nl_int.copy()
     t_build = timed(_rebuild, st.gear, st.rb, st.grain, st.prm, b.pairs.copy(),
                     b.body_start.copy(), b.body_entries.copy(), b.nl_ref.copy(), nl_int,
                     st.cell_start.copy(), b.cell_next.copy(), b.cell_tmp.copy(), reps=max(reps // 10, 1))
     rows.append(("one rebuild", t_build))
     extra = [f"the list was rebuilt every {interval:.0f} steps over the {sim.step - steps0} timed steps: "
-             f"{t_build / interval:.1f} µs per step"]
+             f"{t_build / interval:.1f} µs per step"] + early_extra
     if not sim.parallel:
         # the contacts' parts: box test and gather timed alone, the rest (SIMD kernel and sums) by
         # difference; the kernel's cost per pair on one gathered block, in cache as in the step

@@ -71,7 +71,7 @@ def pairs_scatter_old(pairs, npairs, gear, wv, box, size, Y, cand, X, R, force):
 @njit(cache=True)
 def links_scatter_old(link_ij, link_blk, gear, trig, inv_dt, lX, lR, force):
     """engine.links_scatter before 2026-12-15 (cos φ, sin φ from trig [2, N], as the gather reads them
-    since 2026-12-26; frames writes the same values into box's first columns)."""
+    since 2026-12-25; frames writes the same values into box's first columns)."""
     C = SOA_STRIDE
     nl = link_ij.shape[0]
     for c in range((nl + SOA_CHUNK - 1) // SOA_CHUNK):
