@@ -998,3 +998,14 @@ def test_octagons_apart_xy_is_the_octagon_test_on_frames_box_with_nan():
                 assert octagons_apart_xy(*wv[a].ravel(), *wv[b].ravel(), h) == want
                 assert octagons_apart_xy(*wv[b].ravel(), *wv[a].ravel(), h) == (
                     E.boxes_apart(box, b, a) or E.diagonals_apart(box, b, a))
+
+
+def test_near_due_is_update_nears_rule_nan_included():
+    """engine.near_due, the rule the serial step makes the octagons by, is update_near's: stale, or
+    near_moved's bound not below NEAR_SLACK·2·prm[P_NEAR]; a NaN bound makes the list anew."""
+    prm = np.zeros(K.P_NEAR + 1)
+    prm[K.P_NEAR] = 0.002
+    edge = E.NEAR_SLACK * 2.0 * 0.002
+    assert E.near_due(prm, True, 0.0)
+    assert not E.near_due(prm, False, 0.0) and not E.near_due(prm, False, np.nextafter(edge, 0.0))
+    assert E.near_due(prm, False, edge) and E.near_due(prm, False, np.inf) and E.near_due(prm, False, np.nan)

@@ -406,8 +406,9 @@ def build_near(pairs, npairs, box, gap, near, near_count, hist, zero_hist):
 @njit(cache=True, inline="always")
 def near_due(prm, stale, moved):
     """Whether update_near makes the near list anew: ``stale``, or near_moved's bound ``moved`` (cm)
-    has reached NEAR_SLACK·2·prm[P_NEAR]."""
-    return stale or moved >= NEAR_SLACK * 2.0 * prm[P_NEAR]
+    has reached NEAR_SLACK·2·prm[P_NEAR] (or is NaN: written as "not below", so a NaN state makes it
+    anew, as it always has)."""
+    return stale or not moved < NEAR_SLACK * 2.0 * prm[P_NEAR]
 
 
 @njit(cache=True)
